@@ -1,0 +1,275 @@
+"""The YAML pipeline config: pydantic models, ``extends:`` layering, and errors that name the
+file and the dotted path.
+
+Layering: a file may name a base with ``extends: PATH`` (relative to the file). The base is
+loaded first, then the file's mappings are deep-merged over it; scalars and lists replace;
+a stage entry whose ``plugin`` changes is replaced whole (the old plugin's params never leak
+into the new one); a route replaced by ``drop`` (or back) is replaced whole.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from framework.errors import ConfigError
+from framework.registry import did_you_mean
+
+MAX_ALIASES = 64
+MAX_DEPTH = 32
+MAX_EXTENDS = 16
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True)
+
+
+class StageSpec(_Strict):
+    """One stage: which plugin, with which params."""
+
+    plugin: str = Field(min_length=1)
+    """Registry name of the plugin (see ``depal plugins``)."""
+    params: dict[str, Any] = Field(default_factory=dict)
+    """The plugin's params; validated against the plugin's own ``Params`` model."""
+
+
+class RouteSpec(_Strict):
+    """What happens to the regions of one classifier label."""
+
+    kind: Literal["box", "shrink_wrap"]
+    """Physical kind of the items this route produces (FORMATS.md)."""
+    grouper: StageSpec
+    """Groups the label's regions into items."""
+    pose: StageSpec
+    """Estimates each group's pose and size."""
+
+
+class RecordingSpec(_Strict):
+    """Rerun recording of every stage."""
+
+    enabled: bool = False
+    """Record every run (``depal run --record`` turns it on for one command)."""
+    path: str | None = None
+    """Output .rrd file; default ``recordings/<scene>-<UTC time>.rrd``."""
+    point_stride_px: int = Field(default=4, ge=1, le=64)
+    """Log every n-th point along each image axis (the depth image is always logged whole)."""
+
+
+class PipelineConfig(_Strict):
+    """A whole pipeline: segmenter, classifier and one route per classifier label."""
+
+    description: str = ""
+    """Free text: what this config is for."""
+    seed: int = Field(default=0, ge=0)
+    """Seed of every random choice (RANSAC) so runs are reproducible."""
+    segmenter: StageSpec
+    """Splits the capture into regions."""
+    classifier: StageSpec
+    """Labels each region."""
+    routes: dict[str, RouteSpec | Literal["drop"]]
+    """Per label: a branch (grouper then pose estimator) or ``drop``."""
+    recording: RecordingSpec = Field(default_factory=RecordingSpec)
+    """Rerun recording."""
+
+
+@dataclass(frozen=True)
+class LoadedConfig:
+    """A validated config with where it came from: the layer files (base first), the merged
+    mapping and its YAML text (which is what recordings store)."""
+
+    config: PipelineConfig
+    files: tuple[str, ...]
+    merged: dict[str, Any]
+    provenance: dict[tuple[str, ...], str] = field(default_factory=dict)
+
+    @property
+    def text(self) -> str:
+        return dump_yaml(self.merged)
+
+    def file_for(self, loc: tuple[Any, ...]) -> str:
+        """The layer file that set the value at ``loc`` (or its nearest parent)."""
+        key = tuple(str(p) for p in loc)
+        while key:
+            if key in self.provenance:
+                return self.provenance[key]
+            key = key[:-1]
+        return self.files[-1] if self.files else "<config>"
+
+
+def dump_yaml(data: dict[str, Any]) -> str:
+    return yaml.safe_dump(data, sort_keys=False, default_flow_style=False)
+
+
+def format_loc(loc: tuple[Any, ...]) -> str:
+    """Dotted path of a pydantic error location."""
+    return ".".join(str(p) for p in loc) or "<top>"
+
+
+def _check_depth(node: Any, path: str, depth: int = 0) -> None:
+    if depth > MAX_DEPTH:
+        raise ConfigError(f"nesting deeper than {MAX_DEPTH} levels", path)
+    if isinstance(node, dict):
+        for v in node.values():
+            _check_depth(v, path, depth + 1)
+    elif isinstance(node, list):
+        for v in node:
+            _check_depth(v, path, depth + 1)
+
+
+def parse_yaml(text: str, path: str) -> dict[str, Any]:
+    """Safe-load one YAML mapping; syntax errors give line and column; aliases are bounded."""
+    try:
+        aliases = sum(isinstance(ev, yaml.AliasEvent) for ev in yaml.parse(text, Loader=yaml.SafeLoader))
+        if aliases > MAX_ALIASES:
+            raise ConfigError(f"{aliases} YAML aliases; at most {MAX_ALIASES} are allowed", path)
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        raise ConfigError(f"YAML syntax error: {where}{exc.problem or exc}", path) from None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"YAML error: {exc}", path) from None
+    except RecursionError:
+        raise ConfigError("YAML nesting is too deep", path) from None
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"the top level must be a mapping, not {type(data).__name__}", path)
+    _check_depth(data, path)
+    for key in data:
+        if not isinstance(key, str):
+            raise ConfigError(f"key {key!r} must be a string", path)
+    return data
+
+
+def _is_stage_entry(node: Any) -> bool:
+    return isinstance(node, dict) and "plugin" in node
+
+
+def deep_merge(base: Any, over: Any, file: str, prov: dict[tuple[str, ...], str],
+               path: tuple[str, ...] = ()) -> Any:
+    """Merge ``over`` onto ``base`` (see the module docstring); records which file set what."""
+    replace_whole = (
+        not isinstance(base, dict) or not isinstance(over, dict)
+        or (_is_stage_entry(base) and _is_stage_entry(over) and base["plugin"] != over["plugin"])
+    )
+    if replace_whole:
+        for key in [k for k in prov if k[:len(path)] == path and len(k) > len(path)]:
+            del prov[key]
+        _mark(over, file, prov, path)
+        return over
+    out = dict(base)
+    for key, value in over.items():
+        sub = (*path, str(key))
+        out[key] = deep_merge(base[key], value, file, prov, sub) if key in base else value
+        if key not in base:
+            _mark(value, file, prov, sub)
+    return out
+
+
+def _mark(node: Any, file: str, prov: dict[tuple[str, ...], str], path: tuple[str, ...]) -> None:
+    prov[path] = file
+    if isinstance(node, dict):
+        for k, v in node.items():
+            _mark(v, file, prov, (*path, str(k)))
+
+
+def _layers(path: Path, seen: tuple[Path, ...] = ()) -> Iterator[tuple[Path, dict[str, Any]]]:
+    resolved = path.resolve()
+    if resolved in seen:
+        chain = " -> ".join(str(p) for p in (*seen, resolved))
+        raise ConfigError(f"'extends' cycle: {chain}", path, "extends")
+    if len(seen) >= MAX_EXTENDS:
+        raise ConfigError(f"'extends' chain longer than {MAX_EXTENDS} files", path, "extends")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError("config file not found", path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read: {exc}", path) from None
+    data = parse_yaml(text, str(path))
+    base = data.pop("extends", None)
+    if base is not None:
+        if not isinstance(base, str) or not base:
+            raise ConfigError("'extends' must be a file path", path, "extends")
+        base_path = (path.parent / base)
+        if not base_path.is_file():
+            raise ConfigError(f"base config {base!r} not found (looked at {base_path})", path, "extends")
+        yield from _layers(base_path, (*seen, resolved))
+    yield path, data
+
+
+def merge_layers(path: str | Path) -> tuple[dict[str, Any], tuple[str, ...], dict[tuple[str, ...], str]]:
+    """Load ``path`` and its ``extends`` chain; returns (merged mapping, files, provenance)."""
+    merged: dict[str, Any] = {}
+    prov: dict[tuple[str, ...], str] = {}
+    files: list[str] = []
+    for layer_path, data in _layers(Path(path)):
+        files.append(str(layer_path))
+        merged = deep_merge(merged, data, str(layer_path), prov)
+    return merged, tuple(files), prov
+
+
+def validate(merged: dict[str, Any], files: tuple[str, ...],
+             prov: dict[tuple[str, ...], str]) -> LoadedConfig:
+    """Validate a merged mapping against :class:`PipelineConfig` (not yet the plugin params)."""
+    draft = LoadedConfig(config=None, files=files, merged=merged, provenance=prov)  # type: ignore[arg-type]
+    try:
+        cfg = PipelineConfig.model_validate(merged)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = tuple(err["loc"])
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            *parent, bad = loc
+            allowed = _allowed_keys(tuple(parent))
+            msg = f"unknown key {bad!r}{did_you_mean(str(bad), allowed)}"
+            if allowed:
+                msg += f"; allowed: {', '.join(allowed)}"
+        elif err["type"] == "missing":
+            msg = "required key is missing"
+        more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
+        raise ConfigError(msg + more, draft.file_for(loc), format_loc(_clean_loc(loc))) from None
+    return LoadedConfig(config=cfg, files=files, merged=merged, provenance=prov)
+
+
+def _clean_loc(loc: tuple[Any, ...]) -> tuple[Any, ...]:
+    # pydantic adds union branch tags such as 'RouteSpec' or "literal['drop']" to locations
+    return tuple(p for p in loc if not (isinstance(p, str) and (p == "RouteSpec" or p.startswith("literal["))))
+
+
+def _allowed_keys(parent: tuple[Any, ...]) -> list[str]:
+    parent = _clean_loc(parent)
+    model: type[BaseModel] = PipelineConfig
+    if not parent:
+        return list(model.model_fields)
+    if parent[0] in ("segmenter", "classifier"):
+        return list(StageSpec.model_fields)
+    if parent[0] == "recording":
+        return list(RecordingSpec.model_fields)
+    if parent[0] == "routes":
+        if len(parent) == 2:
+            return list(RouteSpec.model_fields)
+        return list(StageSpec.model_fields)
+    return []
+
+
+def load_config(path: str | Path) -> LoadedConfig:
+    """Load and validate a config file with its ``extends`` chain."""
+    merged, files, prov = merge_layers(path)
+    return validate(merged, files, prov)
+
+
+def load_config_text(text: str, name: str = "<config text>") -> LoadedConfig:
+    """Validate a config given as text (as stored in a recording); ``extends`` not allowed."""
+    data = parse_yaml(text, name)
+    if "extends" in data:
+        raise ConfigError("'extends' is not allowed in config text", name, "extends")
+    prov: dict[tuple[str, ...], str] = {}
+    _mark(data, name, prov, ())
+    return validate(data, (name,), prov)

@@ -1,0 +1,202 @@
+"""Runs captures through the routing graph, timing every stage and telling observers."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pluggy
+
+from framework.config import LoadedConfig, load_config
+from framework.errors import DepalError, StageError
+from framework.graph import RoutingGraph, build_graph
+from framework.plugin_manager import build_registry, get_plugin_manager
+from framework.registry import StageRegistry
+from framework.types import Capture, Classification, Group, Grouping, Item, PoseFailure, Regions, Result
+
+TIMING_KEYS = ("segment", "classify", "group", "pose", "total")
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """What observers learn about a run: the scene, its index in a batch, and the config."""
+
+    scene: str
+    index: int
+    config: LoadedConfig
+    seed: int
+
+
+class Engine:
+    """A loaded config's routing graph plus the plugin manager whose observers watch it."""
+
+    def __init__(self, loaded: LoadedConfig, pm: pluggy.PluginManager | None = None,
+                 registry: StageRegistry | None = None) -> None:
+        self.pm = pm if pm is not None else get_plugin_manager()
+        self.registry = registry if registry is not None else build_registry(self.pm)
+        self.loaded = loaded
+        self.graph: RoutingGraph = build_graph(loaded, self.registry)
+
+    @classmethod
+    def from_file(cls, path: str | Path, pm: pluggy.PluginManager | None = None) -> Engine:
+        """Load a config file (with its ``extends`` chain) and build its graph."""
+        return cls(load_config(path), pm=pm)
+
+    def stage_names(self, label: str) -> dict[str, str]:
+        branch = self.graph.branches[label]
+        assert branch is not None
+        return {"grouper": branch.grouper.name, "pose": branch.pose.name}
+
+    def run(self, capture: Capture, index: int = 0, observers: Iterable[object] = ()) -> Result:
+        """Run one capture; returns items in pick order (highest top face first).
+
+        ``observers`` are plugin objects registered for this run only (e.g. a Rerun logger).
+        Raises :class:`StageError` when a stage raises or returns malformed output.
+        """
+        registered = [self.pm.register(o) for o in observers]
+        try:
+            return self._run(capture, index)
+        finally:
+            for name in registered:
+                if name is not None:
+                    self.pm.unregister(name=name)
+
+    def _call(self, stage: str, plugin: Any, ctx: RunContext, capture: Capture, route: str | None,
+              fn: Any, *args: Any) -> tuple[Any, float]:
+        hook = self.pm.hook
+        hook.depal_before_stage(stage=stage, plugin=plugin.name, capture=capture, context=ctx, route=route)
+        t0 = time.perf_counter()
+        try:
+            out = fn(*args)
+        except DepalError as exc:
+            hook.depal_on_stage_error(stage=stage, plugin=plugin.name, capture=capture, context=ctx,
+                                      route=route, error=exc)
+            raise
+        except Exception as exc:
+            hook.depal_on_stage_error(stage=stage, plugin=plugin.name, capture=capture, context=ctx,
+                                      route=route, error=exc)
+            raise StageError(stage, plugin.name, ctx.scene, f"{type(exc).__name__}: {exc}") from exc
+        return out, (time.perf_counter() - t0) * 1000.0
+
+    def _fail(self, stage: str, plugin: Any, ctx: RunContext, capture: Capture, route: str | None,
+              message: str) -> StageError:
+        err = StageError(stage, plugin.name, ctx.scene, message)
+        self.pm.hook.depal_on_stage_error(stage=stage, plugin=plugin.name, capture=capture, context=ctx,
+                                          route=route, error=err)
+        return err
+
+    def _after(self, stage: str, plugin: Any, ctx: RunContext, capture: Capture, route: str | None,
+               output: Any, ms: float) -> None:
+        self.pm.hook.depal_after_stage(stage=stage, plugin=plugin.name, capture=capture, context=ctx,
+                                       route=route, output=output, elapsed_ms=ms)
+
+    def _run(self, capture: Capture, index: int) -> Result:
+        cfg = self.loaded.config
+        ctx = RunContext(scene=capture.name, index=index, config=self.loaded, seed=cfg.seed)
+        g = self.graph
+        timing = dict.fromkeys(TIMING_KEYS, 0.0)
+        t_start = time.perf_counter()
+        self.pm.hook.depal_run_start(capture=capture, context=ctx)
+
+        regions, ms = self._call("segment", g.segmenter, ctx, capture, None, g.segmenter.segment, capture)
+        if not isinstance(regions, Regions) or regions.labels.shape != capture.shape:
+            raise self._fail("segment", g.segmenter, ctx, capture, None,
+                             f"returned {type(regions).__name__}, expected Regions with labels of shape "
+                             f"{capture.shape}")
+        timing["segment"] = ms
+        self._after("segment", g.segmenter, ctx, capture, None, regions, ms)
+
+        cls_out, ms = self._call("classify", g.classifier, ctx, capture, None, g.classifier.classify,
+                                 capture, regions)
+        self._check_classification(cls_out, g, ctx, capture)
+        timing["classify"] = ms
+        self._after("classify", g.classifier, ctx, capture, None, cls_out, ms)
+        regions = cls_out.regions
+
+        items: list[Item] = []
+        failures: list[PoseFailure] = []
+        for label, branch in g.branches.items():
+            if branch is None:
+                continue
+            ids = tuple(int(r) for r in cls_out.ids_with(label))
+            if not ids:
+                continue
+            grouping, ms = self._call("group", branch.grouper, ctx, capture, label, branch.grouper.group,
+                                      capture, regions, ids)
+            self._check_grouping(grouping, set(ids), branch.grouper, ctx, capture, label)
+            timing["group"] += ms
+            self._after("group", branch.grouper, ctx, capture, label, grouping, ms)
+
+            stages = {"grouper": branch.grouper.name, "pose": branch.pose.name}
+            outcomes, ms = self._call("pose", branch.pose, ctx, capture, label, self._estimate_all,
+                                      branch.pose, capture, regions, grouping.groups)
+            checked = []
+            for out in outcomes:
+                self._check_pose(out, branch.pose, ctx, capture, label)
+                if isinstance(out, Item):
+                    out = replace(out, kind=branch.kind, label=label, stages=stages)
+                    items.append(out)
+                else:
+                    out = replace(out, label=label, stages=stages)
+                    failures.append(out)
+                checked.append(out)
+            timing["pose"] += ms
+            self._after("pose", branch.pose, ctx, capture, label, checked, ms)
+
+        items.sort(key=lambda it: float(it.center[2]))
+        timing["total"] = (time.perf_counter() - t_start) * 1000.0
+        result = Result(items=tuple(items), failures=tuple(failures),
+                        timing_ms={k: round(v, 3) for k, v in timing.items()}, scene=capture.name)
+        self.pm.hook.depal_run_finish(capture=capture, context=ctx, result=result)
+        return result
+
+    @staticmethod
+    def _estimate_all(pose: Any, capture: Capture, regions: Regions,
+                      groups: tuple[Group, ...]) -> list[Item | PoseFailure]:
+        return [pose.estimate(capture, regions, grp) for grp in groups]
+
+    def _check_classification(self, out: Any, g: RoutingGraph, ctx: RunContext, capture: Capture) -> None:
+        plugin = g.classifier
+        if not isinstance(out, Classification) or not isinstance(out.regions, Regions):
+            raise self._fail("classify", plugin, ctx, capture, None,
+                             f"returned {type(out).__name__}, expected Classification")
+        if len(out.labels) != len(out.regions) or out.regions.labels.shape != capture.shape:
+            raise self._fail("classify", plugin, ctx, capture, None,
+                             f"gave {len(out.labels)} labels for {len(out.regions)} regions")
+        unknown = set(out.labels) - set(g.branches)
+        if unknown:
+            raise self._fail("classify", plugin, ctx, capture, None,
+                             f"emitted labels it did not declare: {', '.join(sorted(unknown))}")
+
+    def _check_grouping(self, out: Any, ids: set[int], plugin: Any, ctx: RunContext, capture: Capture,
+                        label: str) -> None:
+        if not isinstance(out, Grouping) or not all(isinstance(gr, Group) for gr in out.groups):
+            raise self._fail("group", plugin, ctx, capture, label,
+                             f"returned {type(out).__name__}, expected Grouping of Group")
+        for gr in out.groups:
+            extra = set(gr.region_ids) - ids
+            if extra or not gr.region_ids:
+                raise self._fail("group", plugin, ctx, capture, label,
+                                 f"a group names regions it was not given: {sorted(extra)[:5]}"
+                                 if extra else "returned an empty group")
+
+    def _check_pose(self, out: Any, plugin: Any, ctx: RunContext, capture: Capture, label: str) -> None:
+        if isinstance(out, PoseFailure):
+            return
+        if not isinstance(out, Item):
+            raise self._fail("pose", plugin, ctx, capture, label,
+                             f"returned {type(out).__name__}, expected Item or PoseFailure")
+        pose = np.asarray(out.pose, dtype=np.float64)
+        size = np.asarray(out.size, dtype=np.float64)
+        ok = (pose.shape == (4, 4) and np.isfinite(pose).all() and size.ndim == 1 and size.size in (2, 3)
+              and np.isfinite(size).all() and (size > 0).all() and np.isfinite(out.score))
+        if ok:
+            rot = pose[:3, :3]
+            ok = np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) and np.linalg.det(rot) > 0
+        if not ok:
+            raise self._fail("pose", plugin, ctx, capture, label,
+                             "returned an item with a non-finite or non-rigid pose or a non-positive size")

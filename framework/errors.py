@@ -1,0 +1,67 @@
+"""Error types a user can meet. Every one carries a message that names the file, field or
+config path at fault; the CLI prints it on one line and exits with code 2."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class DepalError(Exception):
+    """Base of every error depal reports to a user (bad input, bad config, broken plugin)."""
+
+
+class CaptureError(DepalError):
+    """A capture, ground-truth or result file is missing or does not follow FORMATS.md."""
+
+    def __init__(self, path: str | Path, message: str, field: str | None = None) -> None:
+        self.path = str(path)
+        self.field = field
+        self.detail = message
+        where = f"{self.path}: {field}: " if field else f"{self.path}: "
+        super().__init__(where + message)
+
+
+class ConfigError(DepalError):
+    """A config file is invalid; the message gives the file and the dotted path."""
+
+    def __init__(self, message: str, path: str | Path | None = None, location: str | None = None) -> None:
+        self.path = str(path) if path is not None else None
+        self.location = location
+        self.detail = message
+        prefix = ""
+        if self.path:
+            prefix += f"{self.path}: "
+        if location:
+            prefix += f"{location}: "
+        super().__init__(prefix + message)
+
+
+class PluginError(DepalError):
+    """A plugin could not be loaded or registered."""
+
+
+class UnknownPluginError(PluginError):
+    """A config names a stage plugin that no loaded plugin registered."""
+
+
+class DuplicatePluginError(PluginError):
+    """Two plugins registered a stage class under the same kind and name."""
+
+
+class StageError(DepalError):
+    """A stage plugin raised or returned malformed output while processing a capture."""
+
+    def __init__(self, stage: str, plugin: str, scene: str, message: str) -> None:
+        self.stage = stage
+        self.plugin = plugin
+        self.scene = scene
+        self.detail = message
+        super().__init__(f"scene {scene}: stage {stage} (plugin {plugin!r}) failed: {message}")
+
+
+class OutputExistsError(DepalError):
+    """An output file exists and --overwrite was not given."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = str(path)
+        super().__init__(f"{self.path}: exists; pass --overwrite to replace it")

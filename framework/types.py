@@ -1,0 +1,282 @@
+"""The data that flows between stages. All lengths are metres, all poses 4x4
+``camera_from_item`` matrices in OpenCV's camera frame (x right, y down, z forward)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+
+from framework import geometry
+
+ItemKind = Literal["box", "shrink_wrap"]
+ITEM_KINDS: tuple[str, ...] = ("box", "shrink_wrap")
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole intrinsics; pixel (u, v) has its centre at integer coordinates (OpenCV)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+    @property
+    def K(self) -> np.ndarray:
+        """(3, 3) float64 intrinsic matrix."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Project (N, 3) camera-frame points to (N, 2) pixel coordinates (u, v)."""
+        p = np.asarray(points, dtype=np.float64)
+        z = p[:, 2]
+        return np.stack([self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy], axis=1)
+
+    def unproject_depth(self, depth: np.ndarray) -> np.ndarray:
+        """(H, W) z-depth in metres (NaN or 0 = none) to an (H, W, 3) float32 point map."""
+        h, w = depth.shape
+        u = (np.arange(w, dtype=np.float32) - np.float32(self.cx)) / np.float32(self.fx)
+        v = (np.arange(h, dtype=np.float32) - np.float32(self.cy)) / np.float32(self.fy)
+        z = np.where(np.isfinite(depth) & (depth > 0), depth, np.nan).astype(np.float32)
+        pts = np.empty((h, w, 3), dtype=np.float32)
+        pts[..., 0] = u[None, :] * z
+        pts[..., 1] = v[:, None] * z
+        pts[..., 2] = z
+        return pts
+
+    def to_json(self) -> dict[str, Any]:
+        return {"width": self.width, "height": self.height, "fx": self.fx, "fy": self.fy,
+                "cx": self.cx, "cy": self.cy}
+
+
+@dataclass(frozen=True, eq=False)
+class Capture:
+    """One top-down capture.
+
+    ``intensity`` is (H, W) float32 in [0, 1]; ``points`` is (H, W, 3) float32 metres in the
+    camera frame with NaN where nothing was measured. Derived per-capture geometry (validity,
+    normals, per-pixel metric area) is computed once, on first use, and shared by all stages.
+    """
+
+    intensity: np.ndarray
+    points: np.ndarray
+    camera: Camera
+    name: str = "capture"
+    source: str | None = None
+
+    @cached_property
+    def valid(self) -> np.ndarray:
+        """(H, W) bool: pixels with a finite measurement."""
+        return geometry.valid_mask(self.points)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        """(H, W, 3) float32 unit normals towards the camera, NaN where unknown."""
+        return geometry.normals_from_points(self.points, self.valid)
+
+    @cached_property
+    def pixel_area_m2(self) -> np.ndarray:
+        """(H, W) float32 metric area seen by each pixel (0 where invalid)."""
+        return geometry.pixel_area_m2(self.points, self.normals, self.camera.fx, self.camera.fy)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.intensity.shape[0], self.intensity.shape[1]
+
+
+@dataclass(frozen=True, eq=False)
+class Regions:
+    """A segmentation: an int32 label image (0 = no region) and vectorised per-region stats.
+
+    Arrays indexed by position ``i`` describe region ``ids[i]``. ``debug`` holds optional
+    arrays for inspection (e.g. the edge map) that observers may render.
+    """
+
+    labels: np.ndarray
+    ids: np.ndarray
+    pixel_count: np.ndarray
+    area_m2: np.ndarray
+    centroid: np.ndarray
+    normal: np.ndarray
+    bbox: np.ndarray
+    debug: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    @classmethod
+    def from_labels(cls, labels: np.ndarray, capture: Capture,
+                    debug: Mapping[str, np.ndarray] | None = None) -> Regions:
+        """Build regions and their stats from a label image (0 = background).
+
+        Only valid pixels count; labels are kept as given (not renumbered). ``bbox`` is
+        (N, 4) int32 ``[u0, v0, u1, v1]`` inclusive over the region's pixels.
+        """
+        labels = np.ascontiguousarray(labels, dtype=np.int32)
+        lab = np.where(capture.valid, labels, 0)
+        flat = lab.ravel()
+        n_max = int(flat.max()) + 1 if flat.size else 1
+        count = np.bincount(flat, minlength=n_max)
+        ids = np.nonzero(count)[0]
+        ids = ids[ids > 0].astype(np.int32)
+        area_all = np.bincount(flat, weights=capture.pixel_area_m2.ravel(), minlength=n_max)
+        pts = np.nan_to_num(capture.points.reshape(-1, 3))
+        cen = np.stack([np.bincount(flat, weights=pts[:, k], minlength=n_max) for k in range(3)], 1)
+        nrm_src = np.nan_to_num(capture.normals.reshape(-1, 3))
+        nrm = np.stack([np.bincount(flat, weights=nrm_src[:, k], minlength=n_max) for k in range(3)], 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cen = cen / count[:, None]
+            nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+        h, w = lab.shape
+        vv, uu = np.divmod(np.arange(flat.size), w)
+        bbox = np.zeros((n_max, 4), dtype=np.int64)
+        bbox[:, 0] = w
+        bbox[:, 1] = h
+        sel = flat > 0
+        np.minimum.at(bbox[:, 0], flat[sel], uu[sel])
+        np.minimum.at(bbox[:, 1], flat[sel], vv[sel])
+        np.maximum.at(bbox[:, 2], flat[sel], uu[sel])
+        np.maximum.at(bbox[:, 3], flat[sel], vv[sel])
+        return cls(labels=lab, ids=ids, pixel_count=count[ids].astype(np.int64),
+                   area_m2=area_all[ids].astype(np.float64), centroid=cen[ids].astype(np.float64),
+                   normal=nrm[ids].astype(np.float64), bbox=bbox[ids].astype(np.int32),
+                   debug=dict(debug or {}))
+
+    def __len__(self) -> int:
+        return int(self.ids.size)
+
+    @cached_property
+    def _pixel_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        flat = self.labels.ravel()
+        order = np.argsort(flat, kind="stable")
+        sorted_ids = flat[order]
+        starts = np.searchsorted(sorted_ids, self.ids, side="left")
+        ends = np.searchsorted(sorted_ids, self.ids, side="right")
+        return order, starts, ends
+
+    @cached_property
+    def index_of(self) -> dict[int, int]:
+        """Position of each region id in the stat arrays."""
+        return {int(r): i for i, r in enumerate(self.ids)}
+
+    def pixels(self, region_id: int) -> np.ndarray:
+        """Flat (row-major) pixel indices of one region, without scanning the image."""
+        order, starts, ends = self._pixel_order
+        i = self.index_of[int(region_id)]
+        return order[starts[i]:ends[i]]
+
+    def pixels_of(self, region_ids: tuple[int, ...] | list[int] | np.ndarray) -> np.ndarray:
+        """Flat pixel indices of several regions, concatenated."""
+        parts = [self.pixels(r) for r in region_ids]
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class Classification:
+    """A label per region (aligned with ``regions.ids``) and the regions they refer to.
+
+    A classifier may refine the regions (e.g. keep only the part of a product top that
+    overlaps its circle), so it returns the regions the labels describe. ``details`` holds
+    optional per-region arrays for inspection (e.g. ``circle``: (N, 3) u, v, r_px).
+    """
+
+    regions: Regions
+    labels: tuple[str, ...]
+    details: Mapping[str, np.ndarray] = field(default_factory=dict)
+
+    def ids_with(self, label: str) -> np.ndarray:
+        """Region ids carrying ``label``."""
+        mask = np.fromiter((lab == label for lab in self.labels), dtype=bool, count=len(self.labels))
+        return self.regions.ids[mask]
+
+
+@dataclass(frozen=True)
+class Group:
+    """Regions that together make one item. ``info`` carries grouper facts the pose
+    estimator may use (e.g. ``spacing_m``: the product centre spacing of a pack)."""
+
+    region_ids: tuple[int, ...]
+    info: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, eq=False)
+class Grouping:
+    """A grouper's output: the groups, plus optional inspection data (e.g. the surface graph
+    as ``nodes`` (N, 3), ``edges_kept`` / ``edges_cut`` (E, 2) region-id pairs, ``median_m``)."""
+
+    groups: tuple[Group, ...]
+    debug: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Item:
+    """One pickable item: its pose (``camera_from_item``, origin at the top-face centre, +z the
+    top face's outward normal, +x along its longer side) and top-face size [x, y] (+ height)."""
+
+    kind: str
+    pose: np.ndarray
+    size: tuple[float, ...]
+    score: float
+    region_ids: tuple[int, ...] = ()
+    label: str = ""
+    stages: Mapping[str, str] = field(default_factory=dict)
+    reasons: tuple[str, ...] = ()
+
+    @property
+    def center(self) -> np.ndarray:
+        """(3,) top-face centre in the camera frame."""
+        return np.asarray(self.pose)[:3, 3]
+
+    def top_corners(self) -> np.ndarray:
+        """(4, 3) camera-frame corners of the top-face rectangle."""
+        return top_face_corners(np.asarray(self.pose), self.size[0], self.size[1])
+
+
+def top_face_corners(pose: np.ndarray, size_x: float, size_y: float) -> np.ndarray:
+    """(4, 3) camera-frame corners of a top-face rectangle of ``size_x`` by ``size_y`` metres
+    centred at the origin of ``pose`` (4x4 camera_from_item) in its x-y plane."""
+    hx, hy = size_x / 2.0, size_y / 2.0
+    local = np.array([[-hx, -hy, 0, 1], [hx, -hy, 0, 1], [hx, hy, 0, 1], [-hx, hy, 0, 1]])
+    return (np.asarray(pose, dtype=np.float64) @ local.T).T[:, :3]
+
+
+@dataclass(frozen=True)
+class PoseFailure:
+    """An expected failure of a pose estimator (too few points, poor fit). False-valued."""
+
+    reason: str
+    region_ids: tuple[int, ...] = ()
+    label: str = ""
+    stages: Mapping[str, str] = field(default_factory=dict)
+
+    def __bool__(self) -> bool:
+        return False
+
+
+@dataclass(frozen=True)
+class Result:
+    """Everything one capture produced: items in pick order, failures with reasons, timing."""
+
+    items: tuple[Item, ...]
+    failures: tuple[PoseFailure, ...] = ()
+    timing_ms: Mapping[str, float] = field(default_factory=dict)
+    scene: str = "capture"
+
+
+@dataclass(frozen=True)
+class GroundTruthItem:
+    """One ground-truth item (FORMATS.md section 2): ``size`` = [x, y, height], x >= y."""
+
+    id: str
+    category: str
+    kind: str
+    pose: np.ndarray
+    size: tuple[float, float, float]
+    occluded: bool = False
+
+    def top_corners(self) -> np.ndarray:
+        """(4, 3) camera-frame corners of the top-face rectangle."""
+        return top_face_corners(self.pose, self.size[0], self.size[1])
