@@ -1,6 +1,8 @@
 """Builds the pluggy plugin manager: hookspecs, the built-in plugins, then external ones from
-the ``depal.plugins`` entry-point group. ``DEPAL_NO_PLUGIN_AUTOLOAD=1`` skips entry points;
-``DEPAL_TRACE_HOOKS=1`` prints every hook call to stderr."""
+the ``depal.plugins`` entry-point group, then the modules named in ``DEPAL_PLUGINS``
+(comma-separated import names, for plugins that are not installed as distributions).
+``DEPAL_NO_PLUGIN_AUTOLOAD=1`` skips entry points; ``DEPAL_TRACE_HOOKS=1`` prints every hook
+call to stderr."""
 
 from __future__ import annotations
 
@@ -53,6 +55,15 @@ def get_plugin_manager(load_entry_points: bool | None = None,
             pm.register(plugin, name=ep.name)
             pm._depal_dists = getattr(pm, "_depal_dists", {})  # type: ignore[attr-defined]
             pm._depal_dists[ep.name] = ep.dist.name if ep.dist else None  # type: ignore[attr-defined]
+    for mod_name in filter(None, (m.strip() for m in os.environ.get("DEPAL_PLUGINS", "").split(","))):
+        if pm.get_plugin(mod_name) is not None:
+            continue
+        try:
+            module = importlib.import_module(mod_name)
+        except Exception as exc:
+            raise PluginError(f"plugin module {mod_name!r} from DEPAL_PLUGINS failed to import: "
+                              f"{type(exc).__name__}: {exc}") from exc
+        pm.register(module, name=mod_name)
     for plugin in extra_plugins:
         pm.register(plugin)
     try:

@@ -1,0 +1,138 @@
+"""The engine on a tiny in-test capture with the toy plugins: items, pick order, timing,
+observers, and malformed stage output reported with plugin, stage and scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import TOY_CONFIG
+
+from framework.config import load_config
+from framework.engine import TIMING_KEYS, Engine
+from framework.errors import StageError
+from framework.hookspecs import hookimpl
+from framework.stages import Stage
+from framework.types import Grouping
+
+
+def make_engine(write_yaml, pm, cfg=TOY_CONFIG):
+    return Engine(load_config(write_yaml("cfg.yaml", cfg)), pm=pm)
+
+
+def test_engine_finds_both_boxes_in_pick_order(write_yaml, toy_pm, two_box_scene):
+    capture, gt = two_box_scene
+    result = make_engine(write_yaml, toy_pm).run(capture)
+    assert len(result.items) == 2
+    # the taller box (0.45 m) is nearer the camera: picked first
+    zs = [float(it.center[2]) for it in result.items]
+    assert zs == sorted(zs)
+    np.testing.assert_allclose(result.items[0].center[:2], gt[1].pose[:2, 3], atol=0.01)
+    np.testing.assert_allclose(result.items[0].center[2], gt[1].pose[2, 3], atol=0.005)
+    assert set(result.timing_ms) == set(TIMING_KEYS)
+    assert result.timing_ms["total"] >= result.timing_ms["segment"]
+    assert all(it.kind == "box" and it.label == "big" for it in result.items)
+    assert result.items[0].stages == {"grouper": "toy_single", "pose": "toy_centroid"}
+
+
+def test_observers_see_every_stage_in_order(write_yaml, toy_pm, two_box_scene):
+    capture, _ = two_box_scene
+    events = []
+
+    class Watcher:
+        @hookimpl
+        def depal_run_start(self, capture, context):
+            events.append(("start", context.scene))
+
+        @hookimpl
+        def depal_before_stage(self, stage, plugin, capture, context, route):
+            events.append(("before", stage))
+
+        @hookimpl
+        def depal_after_stage(self, stage, plugin, capture, context, route, output, elapsed_ms):
+            assert elapsed_ms >= 0
+            events.append((stage, plugin, route))
+
+        @hookimpl
+        def depal_run_finish(self, capture, context, result):
+            events.append(("finish", len(result.items)))
+
+    engine = make_engine(write_yaml, toy_pm)
+    engine.run(capture, observers=[Watcher()])
+    assert events == [("start", "test-scene"),
+                      ("before", "segment"), ("segment", "toy_depth", None),
+                      ("before", "classify"), ("classify", "toy_area", None),
+                      ("before", "group"), ("group", "toy_single", "big"),
+                      ("before", "pose"), ("pose", "toy_centroid", "big"), ("finish", 2)]
+    events.clear()
+    engine.run(capture)  # observers are per run
+    assert events == []
+
+
+def test_empty_scene_gives_empty_result(write_yaml, toy_pm):
+    import scene_builder as sb
+
+    capture = sb.render(sb.Scene(), sb.camera(64, 48, fx=60.0))
+    result = make_engine(write_yaml, toy_pm).run(capture)
+    assert result.items == () and result.failures == ()
+
+
+def test_pose_failure_is_recorded_not_raised(write_yaml, toy_pm, two_box_scene):
+    capture, _ = two_box_scene
+    cfg = {**TOY_CONFIG, "routes": {**TOY_CONFIG["routes"]}}
+    cfg["routes"]["big"] = {"kind": "box", "grouper": {"plugin": "toy_single"},
+                            "pose": {"plugin": "toy_centroid", "params": {"min_points": 10**7}}}
+    result = make_engine(write_yaml, toy_pm, cfg).run(capture)
+    assert result.items == ()
+    assert len(result.failures) == 2 and "min_points" in result.failures[0].reason
+
+
+class BrokenGrouper(Stage):
+    kind = "grouper"
+    name = "broken"
+
+    def group(self, capture, regions, region_ids):
+        raise ValueError("kaboom")
+
+
+class LyingGrouper(Stage):
+    kind = "grouper"
+    name = "lying"
+
+    def group(self, capture, regions, region_ids):
+        return Grouping(groups=()) if False else ["not a grouping"]
+
+
+class BrokenPlugins:
+    @hookimpl
+    def depal_register_stages(self, registry):
+        registry.add(BrokenGrouper)
+        registry.add(LyingGrouper)
+
+
+@pytest.mark.parametrize("plugin,frag", [("broken", "ValueError: kaboom"), ("lying", "expected Grouping")])
+def test_stage_errors_name_stage_plugin_and_scene(write_yaml, toy_pm, two_box_scene, plugin, frag):
+    capture, _ = two_box_scene
+    toy_pm.register(BrokenPlugins())
+    errors = []
+
+    class Watcher:
+        @hookimpl
+        def depal_on_stage_error(self, stage, plugin, capture, context, route, error):
+            errors.append((stage, plugin))
+
+    cfg = {**TOY_CONFIG, "routes": {**TOY_CONFIG["routes"]}}
+    cfg["routes"]["big"] = {"kind": "box", "grouper": {"plugin": plugin}, "pose": {"plugin": "toy_centroid"}}
+    engine = make_engine(write_yaml, toy_pm, cfg)
+    with pytest.raises(StageError) as info:
+        engine.run(capture, observers=[Watcher()])
+    msg = str(info.value)
+    assert "scene test-scene" in msg and "stage group" in msg and repr(plugin) in msg and frag in msg
+    assert errors == [("group", plugin)]
+
+
+def test_runs_are_deterministic(write_yaml, toy_pm, two_box_scene):
+    capture, _ = two_box_scene
+    engine = make_engine(write_yaml, toy_pm)
+    a, b = engine.run(capture), engine.run(capture)
+    for x, y in zip(a.items, b.items, strict=True):
+        np.testing.assert_array_equal(x.pose, y.pose)
