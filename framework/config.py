@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from framework.errors import ConfigError
 from framework.registry import did_you_mean
@@ -60,6 +61,54 @@ class RecordingSpec(_Strict):
     """Log every n-th point along each image axis (the depth image is always logged whole)."""
 
 
+class RoiSpec(_Strict):
+    """The pallet's volume in the pallet frame: items whose top-face centre lies outside are
+    rejected (with a reason in the result's failures)."""
+
+    x_m: tuple[float, float] = (-10.0, 10.0)
+    """[min, max] along the pallet frame's x axis."""
+    y_m: tuple[float, float] = (-10.0, 10.0)
+    """[min, max] along the pallet frame's y axis."""
+    z_m: tuple[float, float] = (-10.0, 10.0)
+    """[min, max] along the pallet frame's z axis (height above the pallet's reference)."""
+
+    @field_validator("x_m", "y_m", "z_m")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not (v[0] < v[1]):
+            raise ValueError(f"min must be below max, got {list(v)}")
+        return v
+
+
+class CellSpec(_Strict):
+    """How the camera is mounted in this cell and where the pallet is."""
+
+    pallet_from_camera: list[list[float]] | None = None
+    """4x4 rigid transform mapping camera-frame points into the pallet frame (the extrinsics);
+    None = the pallet frame is the camera frame."""
+    roi: RoiSpec | None = None
+    """Region of interest (pallet bounds) in the pallet frame; None = everything."""
+
+    @field_validator("pallet_from_camera")
+    @classmethod
+    def _rigid(cls, v: list[list[float]] | None) -> list[list[float]] | None:
+        if v is None:
+            return v
+        m = np.asarray(v, dtype=float)
+        if m.shape != (4, 4) or not np.isfinite(m).all():
+            raise ValueError("must be a finite 4x4 matrix")
+        rot = m[:3, :3]
+        if not np.allclose(rot.T @ rot, np.eye(3), atol=1e-4) or np.linalg.det(rot) <= 0:
+            raise ValueError("rotation part is not a proper rotation")
+        if not np.allclose(m[3], [0, 0, 0, 1]):
+            raise ValueError("last row must be [0, 0, 0, 1]")
+        return v
+
+    def transform(self) -> np.ndarray:
+        """(4, 4) pallet_from_camera."""
+        return np.eye(4) if self.pallet_from_camera is None else np.asarray(self.pallet_from_camera, float)
+
+
 class PipelineConfig(_Strict):
     """A whole pipeline: segmenter, classifier and one route per classifier label."""
 
@@ -75,6 +124,8 @@ class PipelineConfig(_Strict):
     """Per label: a branch (grouper then pose estimator) or ``drop``."""
     recording: RecordingSpec = Field(default_factory=RecordingSpec)
     """Rerun recording."""
+    cell: CellSpec = Field(default_factory=CellSpec)
+    """Camera mounting and pallet region of interest of this cell."""
 
 
 @dataclass(frozen=True)
@@ -252,6 +303,8 @@ def _allowed_keys(parent: tuple[Any, ...]) -> list[str]:
         return list(StageSpec.model_fields)
     if parent[0] == "recording":
         return list(RecordingSpec.model_fields)
+    if parent[0] == "cell":
+        return list(RoiSpec.model_fields) if len(parent) > 1 else list(CellSpec.model_fields)
     if parent[0] == "routes":
         if len(parent) == 2:
             return list(RouteSpec.model_fields)
@@ -273,3 +326,28 @@ def load_config_text(text: str, name: str = "<config text>") -> LoadedConfig:
     prov: dict[tuple[str, ...], str] = {}
     _mark(data, name, prov, ())
     return validate(data, (name,), prov)
+
+
+def flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted-path leaves of a nested mapping (lists are leaves)."""
+    if isinstance(data, dict) and data:
+        out: dict[str, Any] = {}
+        for k, v in data.items():
+            out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
+        return out
+    return {prefix: data}
+
+
+def diff_configs(base: LoadedConfig, other: LoadedConfig) -> list[tuple[str, str, Any, Any]]:
+    """What ``other`` changes against ``base``: ``(op, dotted path, old, new)`` with op ``+``
+    (added), ``-`` (removed) or ``~`` (changed), sorted by path."""
+    a, b = flatten(base.merged), flatten(other.merged)
+    rows = []
+    for key in sorted(set(a) | set(b)):
+        if key not in a:
+            rows.append(("+", key, None, b[key]))
+        elif key not in b:
+            rows.append(("-", key, a[key], None))
+        elif a[key] != b[key]:
+            rows.append(("~", key, a[key], b[key]))
+    return rows

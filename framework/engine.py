@@ -147,12 +147,34 @@ class Engine:
             timing["pose"] += ms
             self._after("pose", branch.pose, ctx, capture, label, checked, ms)
 
+        items, rejected = self._apply_roi(items)
+        failures.extend(rejected)
         items.sort(key=lambda it: float(it.center[2]))
         timing["total"] = (time.perf_counter() - t_start) * 1000.0
         result = Result(items=tuple(items), failures=tuple(failures),
                         timing_ms={k: round(v, 3) for k, v in timing.items()}, scene=capture.name)
         self.pm.hook.depal_run_finish(capture=capture, context=ctx, result=result)
         return result
+
+    def _apply_roi(self, items: list[Item]) -> tuple[list[Item], list[PoseFailure]]:
+        """Reject items whose top-face centre lies outside the cell's region of interest."""
+        cell = self.loaded.config.cell
+        if cell.roi is None or not items:
+            return items, []
+        T = cell.transform()
+        roi = cell.roi
+        lo = np.array([roi.x_m[0], roi.y_m[0], roi.z_m[0]])
+        hi = np.array([roi.x_m[1], roi.y_m[1], roi.z_m[1]])
+        kept, rejected = [], []
+        for it in items:
+            p = T[:3, :3] @ it.center + T[:3, 3]
+            if np.all(p >= lo) and np.all(p <= hi):
+                kept.append(it)
+            else:
+                rejected.append(PoseFailure(
+                    f"outside the cell's region of interest: centre at pallet ({p[0]:.3f}, {p[1]:.3f}, "
+                    f"{p[2]:.3f}) m", region_ids=it.region_ids, label=it.label, stages=it.stages))
+        return kept, rejected
 
     @staticmethod
     def _estimate_all(pose: Any, capture: Capture, regions: Regions,

@@ -177,3 +177,40 @@ def test_config_text_roundtrip(write_yaml):
     loaded = load_config(write_yaml("base.yaml", TOY_CONFIG))
     again = load_config_text(loaded.text)
     assert again.config == loaded.config
+
+
+def test_config_diff_lists_site_changes(write_yaml, capsys):
+    from framework.cli import main
+
+    base = write_yaml("base.yaml", TOY_CONFIG)
+    site = write_yaml("site.yaml", {"extends": "base.yaml", "seed": 9,
+                                    "classifier": {"params": {"big_area_m2": 0.05}},
+                                    "routes": {"small": {"kind": "box", "grouper": {"plugin": "toy_single"},
+                                                         "pose": {"plugin": "toy_centroid"}}}})
+    assert main(["config", "diff", str(base), str(site)]) == 0
+    out = capsys.readouterr().out
+    assert "~ classifier.params.big_area_m2: 0.02 -> 0.05" in out
+    assert "~ seed: 3 -> 9" in out
+    assert "~ routes.small: 'drop' -> None" not in out
+    assert "+ routes.small.grouper.plugin: 'toy_single'" in out
+    assert main(["config", "diff", str(base), str(base)]) == 0
+    assert "no differences" in capsys.readouterr().out
+
+
+def test_cell_extrinsics_and_roi_validate(write_yaml, toy_pm, two_box_scene):
+    capture, _ = two_box_scene
+    cfg = copy.deepcopy(TOY_CONFIG)
+    # pallet frame: origin 2.8 m below the camera on the floor, z up
+    T = [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 2.8], [0, 0, 0, 1]]
+    cfg["cell"] = {"pallet_from_camera": T, "roi": {"x_m": [-0.1, 1.0], "z_m": [0.0, 2.0]}}
+    eng = engine_for(write_yaml("cell.yaml", cfg), toy_pm)
+    result = eng.run(capture)
+    # the box at x=-0.25 lies outside x_m and is rejected with a reason
+    assert len(result.items) == 1 and abs(result.items[0].center[0] - 0.30) < 0.01
+    assert len(result.failures) == 1 and "region of interest" in result.failures[0].reason
+    bad = copy.deepcopy(cfg)
+    bad["cell"]["pallet_from_camera"] = [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    expect_error(lambda: load_config(write_yaml("bad.yaml", bad)), "cell.pallet_from_camera", "rotation")
+    bad = copy.deepcopy(cfg)
+    bad["cell"]["roi"]["x_m"] = [1.0, -1.0]
+    expect_error(lambda: load_config(write_yaml("bad2.yaml", bad)), "cell.roi.x_m", "min must be below max")

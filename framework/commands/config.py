@@ -1,4 +1,5 @@
-"""``depal config check``: validate a config with its ``extends`` chain."""
+"""``depal config check`` validates a config with its ``extends`` chain; ``depal config diff``
+shows what one config changes against another."""
 
 from __future__ import annotations
 
@@ -14,6 +15,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("file", help="config YAML")
     c.add_argument("--show", action="store_true", help="print the merged config")
     c.set_defaults(func=check)
+    d = csub.add_parser("diff", help="print what config B changes against config A",
+                        description="Compare two configs after resolving their extends chains: "
+                                    "added (+), removed (-) and changed (~) settings by dotted path.")
+    d.add_argument("base", help="config A (e.g. configs/default.yaml)")
+    d.add_argument("other", help="config B (e.g. a site file extending A)")
+    d.set_defaults(func=diff)
 
 
 def check(args: argparse.Namespace) -> int:
@@ -28,4 +35,23 @@ def check(args: argparse.Namespace) -> int:
     print(f"  segmenter {loaded.config.segmenter.plugin}, classifier {loaded.config.classifier.plugin}; {routes}")
     if args.show:
         print(loaded.text, end="")
+    return 0
+
+
+def diff(args: argparse.Namespace) -> int:
+    from framework.config import diff_configs, load_config
+
+    base, other = load_config(args.base), load_config(args.other)
+    rows = diff_configs(base, other)
+    if not rows:
+        print(f"no differences between {args.base} and {args.other}")
+        return 0
+    print(f"{args.other} against {args.base}:")
+    for op, key, old, new in rows:
+        if op == "~":
+            print(f"  ~ {key}: {old!r} -> {new!r}")
+        elif op == "+":
+            print(f"  + {key}: {new!r}")
+        else:
+            print(f"  - {key}: {old!r}")
     return 0
