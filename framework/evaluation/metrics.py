@@ -129,17 +129,34 @@ def size_errors_mm(gt_sizes: np.ndarray, det_sizes: np.ndarray) -> tuple[np.ndar
     return err[:, 0], err[:, 1]
 
 
-def count_merges_splits(gt_rects: np.ndarray, det_rects: np.ndarray, cover_fraction: float) -> tuple[int, int]:
-    """Merges: detections whose rectangle holds >= ``cover_fraction`` of each of at least two
-    ground-truth rectangles. Splits: ground-truth items whose rectangle holds >= ``cover_fraction``
-    of each of at least two detection rectangles. Every ground-truth item counts (occluded too:
-    one grasp over two physical items is an error wherever they are).
+def _distinct_pairs(rects: np.ndarray, max_iou: float) -> np.ndarray:
+    """(N, N) bool: pairs of different rectangles overlapping with IoU below ``max_iou``."""
+    return (iou_matrix(rects, rects) < max_iou) & ~np.eye(len(rects), dtype=bool)
+
+
+def _holds_two(inside: np.ndarray, distinct: np.ndarray) -> np.ndarray:
+    """(A,) bool: rows of ``inside`` (A, B) holding at least one ``distinct`` (B, B) pair."""
+    held = inside.astype(np.int64)
+    return ((held @ distinct.astype(np.int64)) * held).sum(axis=1) > 0
+
+
+def count_merges_splits(gt_rects: np.ndarray, det_rects: np.ndarray, cover_fraction: float,
+                        distinct_iou: float) -> tuple[int, int]:
+    """Count merges and splits between ground-truth and detection rectangles.
+
+    A merge is a detection holding >= ``cover_fraction`` of the area of each of two ground-truth
+    rectangles; a split is a ground-truth rectangle holding >= ``cover_fraction`` of each of two
+    detections. The two held rectangles must be distinct (IoU with each other below
+    ``distinct_iou``), so two duplicate detections of one item are false positives, not a split.
+    Pass only the scored (non-occluded) ground truth: an occluded item seen in pieces, or under
+    an item on top of it, is not held against the method.
 
     Parameters
     ----------
     gt_rects : (G, 4) pixel rectangles.
     det_rects : (D, 4) pixel rectangles.
     cover_fraction : in (0, 1].
+    distinct_iou : in (0, 1].
 
     Returns
     -------
@@ -149,8 +166,8 @@ def count_merges_splits(gt_rects: np.ndarray, det_rects: np.ndarray, cover_fract
         return 0, 0
     gt_in_det = coverage_matrix(gt_rects, det_rects) >= cover_fraction  # (G, D)
     det_in_gt = coverage_matrix(det_rects, gt_rects) >= cover_fraction  # (D, G)
-    merges = int((gt_in_det.sum(axis=0) >= 2).sum())
-    splits = int((det_in_gt.sum(axis=0) >= 2).sum())
+    merges = int(_holds_two(gt_in_det.T, _distinct_pairs(gt_rects, distinct_iou)).sum())
+    splits = int(_holds_two(det_in_gt.T, _distinct_pairs(det_rects, distinct_iou)).sum())
     return merges, splits
 
 
@@ -163,9 +180,9 @@ def score_scene(gt: Sequence[GroundTruthItem], result: Result, camera: Camera,
     """Score one result against its ground truth (FORMATS.md section 4).
 
     Occluded ground-truth items take part in matching (so a detection of one is not a false
-    positive) but are not scored. Errors are computed for recognised items only: translation of
-    the top-face centre, angle of the top-face normal, in-plane angle of the long axis, and the
-    sorted x / y extents.
+    positive) but are not scored, nor counted in merges and splits. Errors are computed for
+    recognised items only: translation of the top-face centre, angle of the top-face normal,
+    in-plane angle of the long axis, and the sorted x / y extents.
     """
     params = params or EvalParams()
     gt = list(gt)
@@ -181,7 +198,7 @@ def score_scene(gt: Sequence[GroundTruthItem], result: Result, camera: Camera,
     scored = ~occluded
     recognised = scored & (matching.gt_to_det >= 0) & (matching.iou >= params.min_iou)
     fp = false_positive_mask(iou, matching, occluded, params.min_iou)
-    merges, splits = count_merges_splits(gt_rects, det_rects, params.cover_fraction)
+    merges, splits = count_merges_splits(gt_rects[scored], det_rects, params.cover_fraction, params.min_iou)
 
     errors = {name: _nan(g) for name in ERROR_FIELDS}
     idx = np.nonzero(recognised)[0]

@@ -28,7 +28,10 @@ def top_face_corners(poses: np.ndarray, sizes: np.ndarray) -> np.ndarray:
     (N, 4, 3) float64 metres.
     """
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-    sizes = np.asarray(sizes, dtype=np.float64).reshape(len(poses), -1)[:, :2]
+    sizes = np.asarray(sizes, dtype=np.float64)
+    if len(poses) == 0:
+        return np.zeros((0, 4, 3))
+    sizes = sizes.reshape(len(poses), -1)[:, :2]
     local = _UNIT_CORNERS[None, :, :] * sizes[:, None, :]  # (N, 4, 2)
     rot_xy = poses[:, :3, :2]  # (N, 3, 2): item x and y axes in the camera frame
     return np.einsum("nij,nkj->nki", rot_xy, local) + poses[:, None, :3, 3]
