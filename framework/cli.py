@@ -15,6 +15,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "framework.commands.run",
     "framework.commands.plugins",
     "framework.commands.config",
+    "framework.commands.replay",
+    "framework.commands.view",
     "framework.commands.eval",
 )
 """Subcommand modules, in the order ``depal --help`` lists them."""

@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from framework.errors import DepalError, OutputExistsError
+
+if TYPE_CHECKING:
+    from framework.config import RecordingSpec
+    from framework.engine import Engine
+    from framework.recording import RerunRecorder
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +24,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     out.add_argument("--out-dir", help="write DIR/<scene>.json for each scene")
     p.add_argument("--overwrite", action="store_true", help="replace existing result files")
     p.add_argument("--quiet", action="store_true", help="do not print the item table")
+    p.add_argument("--record", nargs="?", const="", default=None, metavar="FILE.rrd",
+                   help="record every stage to a Rerun file (default recordings/<scene>-<UTC time>.rrd; "
+                        "several scenes go into one file); the config's recording: section also turns it on")
     p.set_defaults(func=main)
+
+
+def recording_path(args: argparse.Namespace, spec: RecordingSpec, first_scene: Path) -> Path | None:
+    """Where to record, or None: ``--record FILE`` beats the config's ``recording.path``; either
+    ``--record`` or ``recording.enabled`` turns it on; the default is
+    ``recordings/<scene>-<UTC time>.rrd``."""
+    from datetime import UTC, datetime
+
+    enabled = args.record is not None or spec.enabled
+    if not enabled:
+        return None
+    if args.record:
+        return Path(args.record)
+    if spec.path:
+        return Path(spec.path)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    return Path("recordings") / f"{first_scene.resolve().name}-{stamp}.rrd"
 
 
 def output_path(scene: Path, args: argparse.Namespace) -> Path:
@@ -32,9 +58,8 @@ def output_path(scene: Path, args: argparse.Namespace) -> Path:
 def main(args: argparse.Namespace) -> int:
     import sys
 
-    from framework.commands.common import item_table, resolve_config
+    from framework.commands.common import resolve_config
     from framework.engine import Engine
-    from framework.io import load_capture, write_result
 
     scenes = [Path(s) for s in args.scenes]
     if args.out and len(scenes) > 1:
@@ -45,11 +70,35 @@ def main(args: argparse.Namespace) -> int:
             if o.exists():
                 raise OutputExistsError(o)
     engine = Engine.from_file(resolve_config(args.config))
+    record_path = recording_path(args, engine.loaded.config.recording, scenes[0])
+    if record_path is not None and record_path.exists():
+        raise OutputExistsError(record_path)
+    recorder = None
+    if record_path is not None:
+        from framework.recording import RerunRecorder
+
+        recorder = RerunRecorder(record_path, engine.loaded.config.recording)
+    try:
+        failed = _run_all(args, engine, scenes, outs, recorder)
+    finally:
+        if recorder is not None and recorder.close() is not None:
+            print(f"recording ({recorder.steps} scene(s)) -> {record_path}", file=sys.stderr)
+    return failed
+
+
+def _run_all(args: argparse.Namespace, engine: Engine, scenes: list[Path], outs: list[Path],
+             recorder: RerunRecorder | None) -> int:
+    import sys
+
+    from framework.commands.common import item_table
+    from framework.io import load_capture, write_result
+
+    observers = [recorder] if recorder is not None else []
     failed: list[tuple[Path, str]] = []
     for index, (scene, out) in enumerate(zip(scenes, outs, strict=True)):
         try:
             capture = load_capture(scene)
-            result = engine.run(capture, index=index)
+            result = engine.run(capture, index=index, observers=observers)
             write_result(out, result, overwrite=args.overwrite)
         except DepalError as exc:
             if len(scenes) == 1:
