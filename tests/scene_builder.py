@@ -29,6 +29,9 @@ class BoxTop:
     albedo: float = 0.6
     stripes: bool = False
     """Print dark text-like stripes inside the face (luminance edges that are not boundaries)."""
+    edge_radius_m: float = 0.0
+    """Round the top face's edges with this radius (a quarter-circle fall-off towards each side),
+    so two touching boxes show a groove ``edge_radius_m`` deep between them."""
 
 
 @dataclass
@@ -119,8 +122,13 @@ def render(scene: Scene, cam: Camera | None = None, depth_noise_m: float = 0.000
         px, py = du * z - b.x, dv * z - b.y
         c, s = np.cos(np.radians(b.yaw_deg)), np.sin(np.radians(b.yaw_deg))
         lx, ly = c * px + s * py, -s * px + c * py
-        hit = (np.abs(lx) <= b.size_x / 2) & (np.abs(ly) <= b.size_y / 2) & (z < depth)
-        depth[hit] = z
+        zz = np.full((h, w), z)
+        if b.edge_radius_m > 0:
+            r = b.edge_radius_m
+            d = np.clip(np.minimum(b.size_x / 2 - np.abs(lx), b.size_y / 2 - np.abs(ly)), 0, r)
+            zz = z + r - np.sqrt(r * r - (r - d) ** 2)
+        hit = (np.abs(lx) <= b.size_x / 2) & (np.abs(ly) <= b.size_y / 2) & (zz < depth)
+        depth[hit] = zz[hit]
         tex = np.full((h, w), b.albedo)
         if b.stripes:
             band = (np.floor((ly + b.size_y / 2) / 0.02) % 3 == 0) & (np.abs(lx) < b.size_x * 0.35)
@@ -136,3 +144,29 @@ def render(scene: Scene, cam: Camera | None = None, depth_noise_m: float = 0.000
     points = np.stack([du * depth, dv * depth, depth], axis=2).astype(np.float32)
     intensity = np.clip(albedo + rng.normal(0.0, intensity_noise, albedo.shape), 0, 1).astype(np.float32)
     return Capture(intensity=intensity, points=points, camera=cam, name="test-scene")
+
+
+def label_image(scene: Scene, cam: Camera | None = None) -> np.ndarray:
+    """(H, W) int32 ground-truth labels of :func:`render`'s top faces (same hit logic): box
+    ``k`` is label ``k + 1``, disc ``k`` is ``len(scene.boxes) + k + 1``, the floor 0."""
+    cam = cam or camera()
+    h, w = cam.height, cam.width
+    du, dv = np.meshgrid((np.arange(w) - cam.cx) / cam.fx, (np.arange(h) - cam.cy) / cam.fy)
+    H = scene.camera_height_m
+    depth = np.full((h, w), H)
+    labels = np.zeros((h, w), dtype=np.int32)
+    for k, b in enumerate(scene.boxes):
+        z = H - b.height_m
+        px, py = du * z - b.x, dv * z - b.y
+        c, s = np.cos(np.radians(b.yaw_deg)), np.sin(np.radians(b.yaw_deg))
+        lx, ly = c * px + s * py, -s * px + c * py
+        hit = (np.abs(lx) <= b.size_x / 2) & (np.abs(ly) <= b.size_y / 2) & (z < depth)
+        depth[hit] = z
+        labels[hit] = k + 1
+    for k, d in enumerate(scene.discs):
+        z = H - d.height_m
+        r2 = (du * z - d.x) ** 2 + (dv * z - d.y) ** 2
+        hit = (r2 <= d.radius_m ** 2) & (r2 >= d.inner_radius_m ** 2) & (z < depth)
+        depth[hit] = z
+        labels[hit] = len(scene.boxes) + k + 1
+    return labels

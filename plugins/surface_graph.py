@@ -1,0 +1,375 @@
+"""Grouper ``surface_graph``: product tops -> shrink-wrapped packs (seed paper, section 3.1).
+
+Units: metres; frame: the camera frame (OpenCV: x right, y down, z forward). A node is one
+product top (a region labelled e.g. ``product_top``) at its 3D centroid ``regions.centroid``.
+
+Steps, per call:
+
+1. **Link graph.** Nodes closer than ``link_distance_m`` (centre to centre) are joined.
+2. **Layers (film noise).** Per connected component, a seeded RANSAC plane through the node
+   centres; hypotheses are random triples plus, for every node, the plane through its centre
+   with its own region normal (so 1- and 2-node components and single rows still get a plane).
+   A hypothesis counts only when its normal agrees within ``max_layer_tilt_deg`` with the mean
+   region normal of its inliers (product tops are flat and face the plane they lie in). Nodes
+   farther than ``plane_tolerance_m`` from the best plane are set aside; among them, a further
+   plane (a pack on another level within link distance) is accepted when it holds at least
+   ``min_layer_products`` tops, the rest are dropped as film noise. The first layer of every
+   component is always kept, so a lone product stays a candidate item.
+3. **Near-neighbour edges (diagonals, mixed products).** Inside a layer, an edge is a candidate
+   only when its length is at most ``neighbour_factor`` times the nearest-neighbour distance of
+   *both* endpoints: on a square grid the diagonals (sqrt(2) = 1.41 x spacing) drop out and only
+   the 4-neighbours remain; on a staggered (hexagonal) layout all 6 neighbours stay. Products of
+   different spacing keep only their own neighbours, and a gap between packs wider than
+   ``(neighbour_factor - 1)`` x spacing already separates them here.
+4. **Median cut (the paper's edge homogeneity).** Per connected component of the candidate
+   graph (not globally, so cans at 66 mm and bottles at 80 mm in one scene each keep their own
+   spacing), edges whose length differs from the component's median by more than
+   ``max(tolerance_floor_m, tolerance_rel x median)`` are cut. When a cut disconnects the
+   component, each part is cut again around its own median, until stable
+   (:meth:`SurfaceGraphGrouper.split_component` is the hook for further splitting rules,
+   e.g. packs pressed together exactly aligned, which this method cannot separate).
+5. **Packs.** The remaining components with at least ``min_pack_products`` tops.
+
+Each :class:`Group` carries ``info``: ``spacing_m`` (median centre spacing of its kept edges;
+for a pack without edges, the median spacing of its layer, else the top's equivalent
+diameter from its pixel footprint), ``spacing_source`` (``edges`` | ``layer`` | ``top_diameter``), ``centres_m``
+(K, 3) node centres in ``region_ids`` order, ``plane_normal`` (3,) of its layer (towards the
+camera). ``Grouping.debug`` holds ``nodes`` (N, 3) and ``node_ids`` (N,) of every input top,
+``nodes_dropped`` (region ids set aside as off-plane), ``edges_kept`` / ``edges_cut`` /
+``edges_pruned`` ((E, 2) region-id pairs: final pack edges, edges cut by the median rule,
+link edges that were never candidates), and ``median_m`` / ``tolerance_m`` ((G,) per group,
+the median and tolerance of the last cut that produced it; NaN for a group without edges).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+from pydantic import Field
+
+from framework.hookspecs import hookimpl
+from framework.registry import StageRegistry
+from framework.stages import GROUPER, Stage, StageParams
+from framework.types import Capture, Group, Grouping, Regions
+
+
+# -- numeric helpers ---------------------------------------------------------------------------
+def link_pairs(centres: np.ndarray, max_length_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """All node pairs closer than ``max_length_m``.
+
+    Parameters
+    ----------
+    centres : (N, 3) float64 node centres, metres.
+    max_length_m : link distance, metres.
+
+    Returns
+    -------
+    pairs : (E, 2) int64 node indices with ``i < j``, sorted.
+    lengths : (E,) float64 centre-to-centre distances, metres.
+    """
+    n = len(centres)
+    if n < 2:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+    diff = centres[:, None, :] - centres[None, :, :]
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    i, j = np.triu_indices(n, k=1)
+    keep = dist[i, j] <= max_length_m
+    pairs = np.stack([i[keep], j[keep]], axis=1).astype(np.int64)
+    return pairs, dist[i, j][keep]
+
+
+def plane_ransac(centres: np.ndarray, normals: np.ndarray, tolerance_m: float, max_tilt_deg: float,
+                 iterations: int, rng: np.random.Generator) -> tuple[np.ndarray, float, np.ndarray]:
+    """Best plane through node centres by inlier count.
+
+    Hypotheses: ``iterations`` random non-collinear triples, plus one plane per node through
+    its centre with its own normal. A hypothesis is valid only when its normal is within
+    ``max_tilt_deg`` of the mean normal of its inliers (sign ignored; nodes with NaN normals
+    do not vote). Ties on the count go to the smaller summed residual, then the plane nearer
+    the camera. The winner is refined by least squares on its inliers when they span a plane.
+
+    Parameters
+    ----------
+    centres : (N, 3) float64, metres. N >= 1.
+    normals : (N, 3) float64 unit region normals (NaN allowed).
+    tolerance_m : inlier distance, metres.
+    max_tilt_deg : allowed angle between plane normal and the inliers' mean normal, degrees.
+    iterations : number of random triples.
+    rng : seeded generator.
+
+    Returns
+    -------
+    normal : (3,) unit normal towards the camera (``normal . centre < 0``).
+    offset : plane offset ``d`` in ``normal . x + d = 0``, metres.
+    inliers : (N,) bool.
+    """
+    n = len(centres)
+    finite = np.isfinite(normals).all(axis=1)
+    hyp_n = [normals[finite]]
+    hyp_p = [centres[finite]]
+    if n >= 3 and iterations > 0:
+        tri = np.argpartition(rng.random((iterations, n)), 2, axis=1)[:, :3]
+        a, b, c = centres[tri[:, 0]], centres[tri[:, 1]], centres[tri[:, 2]]
+        cr = np.cross(b - a, c - a)
+        norm = np.linalg.norm(cr, axis=1)
+        ok = norm > 1e-9
+        hyp_n.append(cr[ok] / norm[ok, None])
+        hyp_p.append(a[ok])
+    hn = np.concatenate(hyp_n)
+    hp = np.concatenate(hyp_p)
+    if len(hn) == 0:  # no normals, no triples (1-2 nodes without normals): the view direction
+        hn = np.array([[0.0, 0.0, -1.0]])
+        hp = centres[:1]
+    hd = -np.einsum("hk,hk->h", hn, hp)
+    resid = np.abs(hn @ centres.T + hd[:, None])  # (H, N)
+    inl = resid <= tolerance_m
+    nrm = np.where(finite[:, None], normals, 0.0)
+    mean_n = inl.astype(np.float64) @ nrm  # (H, 3) summed inlier normals
+    mlen = np.linalg.norm(mean_n, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.abs(np.einsum("hk,hk->h", hn, mean_n)) / mlen
+    tilt_ok = (mlen == 0) | (cos >= np.cos(np.radians(max_tilt_deg)))
+    count = np.where(tilt_ok, inl.sum(axis=1), -1)
+    cost = np.where(inl, resid, 0.0).sum(axis=1)
+    # nearer the camera: smaller mean depth of the inliers along the view axis
+    depth = np.where(inl, centres[None, :, 2], 0.0).sum(axis=1) / np.maximum(inl.sum(axis=1), 1)
+    best = np.lexsort((depth, cost, -count))[0]
+    normal, offset, mask = hn[best], float(hd[best]), inl[best]
+    if mask.sum() >= 3:
+        pts = centres[mask]
+        mu = pts.mean(axis=0)
+        _, s, vt = np.linalg.svd(pts - mu, full_matrices=False)
+        if s.size == 3 and s[1] > 10 * max(s[2], tolerance_m * 1e-3):
+            normal = vt[2]
+            offset = float(-normal @ mu)
+            mask = np.abs(centres @ normal + offset) <= tolerance_m
+    if normal @ centres[mask].mean(axis=0) > 0:
+        normal, offset = -normal, -offset
+    return normal, offset, mask
+
+
+def near_neighbour_mask(n_nodes: int, pairs: np.ndarray, lengths: np.ndarray, factor: float) -> np.ndarray:
+    """Edges no longer than ``factor`` x the nearest-neighbour distance of both endpoints.
+
+    Parameters
+    ----------
+    n_nodes : number of nodes N.
+    pairs : (E, 2) node indices.
+    lengths : (E,) edge lengths, metres.
+    factor : >= 1.
+
+    Returns
+    -------
+    (E,) bool.
+    """
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=bool)
+    nn = np.full(n_nodes, np.inf)
+    np.minimum.at(nn, pairs[:, 0], lengths)
+    np.minimum.at(nn, pairs[:, 1], lengths)
+    return lengths <= factor * np.minimum(nn[pairs[:, 0]], nn[pairs[:, 1]])
+
+
+def components(nodes: np.ndarray, pairs: np.ndarray) -> list[np.ndarray]:
+    """Connected components of the graph (nodes, pairs), each a sorted array, ordered by
+    their smallest node."""
+    g = nx.Graph()
+    g.add_nodes_from(nodes.tolist())
+    g.add_edges_from(pairs.tolist())
+    comps = [np.array(sorted(c), dtype=np.int64) for c in nx.connected_components(g)]
+    return sorted(comps, key=lambda c: int(c[0]))
+
+
+@dataclass(frozen=True)
+class PackSplit:
+    """One component after the median cut: its nodes, kept edge indices (into the layer's
+    candidate edges), and the median and tolerance of the cut that produced it."""
+
+    nodes: np.ndarray
+    edges: np.ndarray
+    median_m: float
+    tolerance_m: float
+
+
+class SurfaceGraphGrouper(Stage):
+    """Surface graph of product tops; packs = components of homogeneous centre spacing."""
+
+    kind = GROUPER
+    name = "surface_graph"
+
+    class Params(StageParams):
+        link_distance_m: float = Field(default=0.15, gt=0.0, le=2.0)
+        """Tops closer than this (centre to centre) are linked; above the largest product spacing."""
+        plane_tolerance_m: float = Field(default=0.015, gt=0.0, le=0.5)
+        """Tops farther than this from their layer's plane are set aside as film noise."""
+        max_layer_tilt_deg: float = Field(default=20.0, gt=0.0, le=90.0)
+        """A layer plane must agree with its tops' own mean normal within this angle."""
+        min_layer_products: int = Field(default=4, ge=1)
+        """Tops needed for a second plane (another level) inside one linked component."""
+        ransac_iterations: int = Field(default=100, ge=0, le=100000)
+        """Random triples tried per layer (plus one hypothesis per top from its own normal)."""
+        neighbour_factor: float = Field(default=1.2, ge=1.0, le=3.0)
+        """Candidate edge: at most this times both endpoints' nearest-neighbour distance
+        (below sqrt(2), so grid diagonals are not edges)."""
+        tolerance_rel: float = Field(default=0.1, ge=0.0, le=1.0)
+        """Median cut: allowed deviation from the component's median spacing, as a fraction."""
+        tolerance_floor_m: float = Field(default=0.004, ge=0.0, le=0.5)
+        """Median cut: the allowed deviation is never below this (centroid measurement noise)."""
+        min_pack_products: int = Field(default=1, ge=1)
+        """Packs with fewer tops are dropped; 1 keeps a lone product as a pickable item."""
+
+    params: Params
+
+    def group(self, capture: Capture, regions: Regions, region_ids: tuple[int, ...]) -> Grouping:
+        """Packs of the given product tops; see the module docstring."""
+        p = self.params
+        rng = np.random.default_rng(self.seed)
+        ids = np.array([int(r) for r in region_ids], dtype=np.int64)
+        pos = np.array([regions.index_of[int(r)] for r in ids], dtype=np.int64)
+        centres = regions.centroid[pos].astype(np.float64).reshape(-1, 3)
+        normals = regions.normal[pos].astype(np.float64).reshape(-1, 3)
+        # footprint from the pixel count (region normals of small tops are unreliable at their
+        # rims, which inflates regions.area_m2); the layer's tilt is applied in _make_group
+        cam = capture.camera
+        areas = regions.pixel_count[pos] * centres[:, 2] ** 2 / (cam.fx * cam.fy)
+        n = len(ids)
+        all_nodes = np.arange(n)
+
+        pairs, lengths = link_pairs(centres, p.link_distance_m)
+        layers: list[tuple[np.ndarray, np.ndarray]] = []
+        dropped: list[np.ndarray] = []
+        for comp in components(all_nodes, pairs):
+            found, rest = self.split_layers(comp, centres, normals, pairs, rng)
+            layers.extend(found)
+            dropped.append(rest)
+
+        groups: list[Group] = []
+        medians: list[float] = []
+        tolerances: list[float] = []
+        kept_edges: list[np.ndarray] = []
+        cut_edges: list[np.ndarray] = []
+        for nodes, plane_n in layers:
+            lp, ll = _sub_edges(nodes, pairs, lengths)
+            cand = near_neighbour_mask(n, lp, ll, p.neighbour_factor)
+            lp, ll = lp[cand], ll[cand]
+            layer_spacing = float(np.median(ll)) if len(ll) else float("nan")
+            kept = np.zeros(len(lp), dtype=bool)
+            for comp in components(nodes, lp):
+                for split in self.split_component(comp, lp, ll):
+                    kept[split.edges] = True
+                    if len(split.nodes) < p.min_pack_products:
+                        continue
+                    groups.append(self._make_group(split, ids, centres, areas, lp, ll, layer_spacing, plane_n))
+                    medians.append(split.median_m)
+                    tolerances.append(split.tolerance_m)
+            kept_edges.append(lp[kept])
+            cut_edges.append(lp[~kept])
+
+        order = np.argsort([min(g.region_ids) for g in groups], kind="stable")
+        groups = [groups[i] for i in order]
+        medians = [medians[i] for i in order]
+        tolerances = [tolerances[i] for i in order]
+        kept_p = _stack_pairs(kept_edges)
+        cut_p = _stack_pairs(cut_edges)
+        seen = {tuple(e) for e in np.concatenate([kept_p, cut_p]).tolist()}
+        pruned = np.array([e for e in pairs.tolist() if tuple(e) not in seen], dtype=np.int64).reshape(-1, 2)
+        debug = {
+            "nodes": centres, "node_ids": ids,
+            "nodes_dropped": ids[np.concatenate(dropped)] if dropped else np.zeros(0, dtype=np.int64),
+            "edges_kept": ids[kept_p], "edges_cut": ids[cut_p], "edges_pruned": ids[pruned],
+            "median_m": np.array(medians, dtype=np.float64),
+            "tolerance_m": np.array(tolerances, dtype=np.float64),
+        }
+        return Grouping(groups=tuple(groups), debug=debug)
+
+    # -- steps, overridable ------------------------------------------------------------------
+    def split_layers(self, comp: np.ndarray, centres: np.ndarray, normals: np.ndarray, pairs: np.ndarray,
+                     rng: np.random.Generator) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
+        """Planes of one linked component: ([(layer nodes, plane normal), ...], dropped nodes).
+
+        The first plane is always kept; further planes need ``min_layer_products`` tops."""
+        p = self.params
+        layers: list[tuple[np.ndarray, np.ndarray]] = []
+        dropped: list[np.ndarray] = []
+        todo = [comp]
+        first = True
+        while todo:
+            nodes = todo.pop(0)
+            if not first and len(nodes) < p.min_layer_products:
+                dropped.append(nodes)
+                continue
+            normal, _, mask = plane_ransac(centres[nodes], normals[nodes], p.plane_tolerance_m,
+                                           p.max_layer_tilt_deg, p.ransac_iterations, rng)
+            if not first and mask.sum() < p.min_layer_products:
+                dropped.append(nodes)
+                continue
+            first = False
+            layers.append((nodes[mask], normal))
+            rest = nodes[~mask]
+            if len(rest):
+                sub_pairs, _ = _sub_edges(rest, pairs, np.zeros(len(pairs)))
+                todo.extend(components(rest, sub_pairs))
+        out = np.concatenate(dropped) if dropped else np.zeros(0, dtype=np.int64)
+        return layers, out
+
+    def split_component(self, comp: np.ndarray, pairs: np.ndarray, lengths: np.ndarray) -> list[PackSplit]:
+        """Median cut of one candidate-graph component, repeated on the parts it disconnects.
+
+        ``pairs``/``lengths`` are the layer's candidate edges; returns the packs with indices of
+        their kept edges. Override to add splitting rules (e.g. aligned packs pressed together)."""
+        p = self.params
+        out: list[PackSplit] = []
+        todo = [comp]
+        while todo:
+            nodes = todo.pop(0)
+            inside = np.isin(pairs[:, 0], nodes) & np.isin(pairs[:, 1], nodes)
+            eidx = np.nonzero(inside)[0]
+            if eidx.size == 0:
+                out.append(PackSplit(nodes, eidx, float("nan"), float("nan")))
+                continue
+            med = float(np.median(lengths[eidx]))
+            tol = max(p.tolerance_floor_m, p.tolerance_rel * med)
+            keep = np.abs(lengths[eidx] - med) <= tol
+            parts = components(nodes, pairs[eidx[keep]])
+            if len(parts) == 1:
+                out.append(PackSplit(nodes, eidx[keep], med, tol))
+            else:
+                todo.extend(parts)
+        return out
+
+    def _make_group(self, split: PackSplit, ids: np.ndarray, centres: np.ndarray, areas: np.ndarray,
+                    pairs: np.ndarray, lengths: np.ndarray, layer_spacing: float,
+                    plane_n: np.ndarray) -> Group:
+        nodes = split.nodes
+        if split.edges.size:
+            spacing, source = float(np.median(lengths[split.edges])), "edges"
+        elif np.isfinite(layer_spacing):
+            spacing, source = layer_spacing, "layer"
+        else:
+            c = centres[nodes]
+            cos = np.abs(c @ plane_n) / np.linalg.norm(c, axis=1)
+            area = float((areas[nodes] / np.clip(cos, 0.25, 1.0)).mean())
+            spacing, source = float(2.0 * np.sqrt(area / np.pi)), "top_diameter"
+        info = {"spacing_m": spacing, "spacing_source": source, "centres_m": centres[nodes].copy(),
+                "plane_normal": np.asarray(plane_n, dtype=np.float64), "median_m": split.median_m,
+                "tolerance_m": split.tolerance_m}
+        return Group(region_ids=tuple(int(r) for r in ids[nodes]), info=info)
+
+
+def _sub_edges(nodes: np.ndarray, pairs: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Edges with both endpoints in ``nodes``."""
+    if len(pairs) == 0:
+        return pairs, lengths
+    inside = np.isin(pairs[:, 0], nodes) & np.isin(pairs[:, 1], nodes)
+    return pairs[inside], lengths[inside]
+
+
+def _stack_pairs(parts: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(parts).reshape(-1, 2).astype(np.int64) if parts else np.zeros((0, 2), dtype=np.int64)
+
+
+@hookimpl
+def depal_register_stages(registry: StageRegistry) -> None:
+    registry.add(SurfaceGraphGrouper)

@@ -1,0 +1,169 @@
+"""surface_graph grouper: packs from product tops on small rendered scenes with known layout."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scene_builder as sb
+
+from framework.plugin_manager import build_registry, get_plugin_manager
+from framework.types import Regions
+from plugins.surface_graph import SurfaceGraphGrouper, link_pairs, near_neighbour_mask, plane_ransac
+
+CAM = sb.camera(320, 256, fx=500.0)
+BOTTLE_S, CAN_S = 0.08, 0.066
+
+
+def run(discs, seed=0, **params):
+    """Render discs, label them from the scene truth, group every top."""
+    scene = sb.Scene(discs=discs)
+    cap = sb.render(scene, CAM)
+    regions = Regions.from_labels(sb.label_image(scene, CAM), cap)
+    grouper = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params), seed=seed)
+    return grouper.group(cap, regions, tuple(int(r) for r in regions.ids)), regions
+
+
+def edge_lengths(grouping, regions, key):
+    pairs = grouping.debug[key]
+    c = regions.centroid[[regions.index_of[int(r)] for r in pairs.ravel()]].reshape(-1, 2, 3)
+    return np.linalg.norm(c[:, 0] - c[:, 1], axis=1)
+
+
+def test_registered():
+    reg = build_registry(get_plugin_manager(load_entry_points=False))
+    assert reg.get("grouper", "surface_graph").cls is SurfaceGraphGrouper
+
+
+def test_2x3_caps_are_one_pack():
+    out, regions = run(sb.pack(0.05, -0.02, 2, 3, BOTTLE_S, 0.015, 0.30))
+    assert len(out.groups) == 1
+    g = out.groups[0]
+    assert sorted(g.region_ids) == sorted(regions.ids.tolist())
+    assert g.info["spacing_m"] == pytest.approx(BOTTLE_S, abs=0.001)
+    assert g.info["spacing_source"] == "edges"
+    assert g.info["centres_m"].shape == (6, 3)
+    assert len(out.debug["edges_kept"]) == 2 * 2 + 3 * 1  # 4-neighbours only
+    assert len(out.debug["edges_cut"]) == 0
+    np.testing.assert_allclose(g.info["plane_normal"], [0, 0, -1], atol=0.02)
+
+
+def test_two_3x4_packs_20mm_apart_are_two():
+    half = 4 * BOTTLE_S / 2 + 0.01
+    a = sb.pack(-half, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30)
+    b = sb.pack(half, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30)
+    out, _ = run(a + b)
+    assert [g.region_ids for g in out.groups] == [tuple(range(1, 13)), tuple(range(13, 25))]
+    for g in out.groups:
+        assert g.info["spacing_m"] == pytest.approx(BOTTLE_S, abs=0.001)
+
+
+def test_median_cut_separates_packs_the_neighbour_rule_lets_through():
+    half = 4 * BOTTLE_S / 2 + 0.01
+    discs = sb.pack(-half, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30) + sb.pack(half, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30)
+    out, regions = run(discs, neighbour_factor=1.35)  # the 100 mm cross edges become candidates
+    assert [len(g.region_ids) for g in out.groups] == [12, 12]
+    cut = edge_lengths(out, regions, "edges_cut")
+    assert len(cut) == 3  # one per row across the 20 mm gap
+    np.testing.assert_allclose(cut, BOTTLE_S + 0.02, atol=0.002)
+    np.testing.assert_allclose(out.debug["median_m"], BOTTLE_S, atol=0.001)
+    np.testing.assert_allclose(out.debug["tolerance_m"], 0.1 * BOTTLE_S, atol=0.0002)
+    # a tolerance wider than the gap merges them: the paper's failure mode, on purpose
+    merged, _ = run(discs, neighbour_factor=1.35, tolerance_rel=0.3)
+    assert len(merged.groups) == 1
+
+
+def test_film_blobs_off_the_cap_plane_are_dropped():
+    caps = sb.pack(0.0, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30)
+    s = BOTTLE_S
+    film = [sb.Disc(-s, -s / 2, 0.012, 0.27), sb.Disc(0.0, s / 2, 0.012, 0.255), sb.Disc(s, -s / 2, 0.012, 0.26)]
+    out, regions = run(caps + film)
+    film_ids = {13, 14, 15}
+    assert len(out.groups) == 1
+    assert set(out.groups[0].region_ids) == set(range(1, 13))
+    assert set(out.debug["nodes_dropped"].tolist()) == film_ids
+    assert out.groups[0].info["spacing_m"] == pytest.approx(s, abs=0.001)
+    # without the plane step the blobs (57 mm from four caps) would wreck the spacing
+    assert len(out.debug["edges_kept"]) == 3 * 3 + 4 * 2
+
+
+def test_diagonal_neighbours_are_not_edges():
+    out, regions = run(sb.pack(0.0, 0.0, 3, 4, CAN_S, 0.028, 0.12, yaw_deg=30.0))
+    assert len(out.groups) == 1
+    kept = edge_lengths(out, regions, "edges_kept")
+    assert len(kept) == 17
+    np.testing.assert_allclose(kept, CAN_S, atol=0.0015)
+    pruned = edge_lengths(out, regions, "edges_pruned")
+    assert len(pruned) > 0 and pruned.min() > 1.3 * CAN_S  # the diagonals
+    assert len(out.debug["edges_cut"]) == 0
+
+
+def test_staggered_layout_keeps_all_six_neighbours():
+    s = CAN_S
+    discs = [sb.Disc((j + 0.5 * (i % 2)) * s - 0.1, i * s * np.sqrt(3) / 2 - 0.06, 0.028, 0.12)
+             for i in range(3) for j in range(4)]
+    out, regions = run(discs)
+    assert len(out.groups) == 1 and len(out.groups[0].region_ids) == 12
+    kept = edge_lengths(out, regions, "edges_kept")
+    assert len(kept) == 3 * 3 + 2 * 7  # in-row + between-row neighbours of a 3x4 staggered grid
+    np.testing.assert_allclose(kept, s, atol=0.0015)
+
+
+def test_bottles_and_cans_in_one_scene_each_get_their_spacing():
+    bottles = sb.pack(-0.20, 0.0, 2, 3, BOTTLE_S, 0.015, 0.30)
+    can_x = -0.20 + 1.5 * BOTTLE_S + 0.02 + 2 * CAN_S  # 20 mm between the outlines
+    cans = sb.pack(can_x, 0.0, 3, 4, CAN_S, 0.028, 0.30)
+    out, _ = run(bottles + cans)
+    assert [g.region_ids for g in out.groups] == [tuple(range(1, 7)), tuple(range(7, 19))]
+    assert out.groups[0].info["spacing_m"] == pytest.approx(BOTTLE_S, abs=0.001)
+    assert out.groups[1].info["spacing_m"] == pytest.approx(CAN_S, abs=0.001)
+    assert len(out.debug["edges_cut"]) == 0  # a global median would have cut one product's edges
+
+
+def test_pack_on_another_level_is_its_own_layer():
+    low = sb.pack(-0.10, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30)
+    high = sb.pack(0.10 + 2 * CAN_S, 0.0, 2, 2, CAN_S, 0.028, 0.38)  # 80 mm higher, 20 mm away
+    out, _ = run(low + high, link_distance_m=0.2)
+    assert [len(g.region_ids) for g in out.groups] == [12, 4]
+    assert out.groups[1].info["spacing_m"] == pytest.approx(CAN_S, abs=0.001)
+    assert len(out.debug["nodes_dropped"]) == 0
+
+
+def test_lone_product_is_kept_or_dropped_by_param():
+    discs = sb.pack(-0.2, 0.0, 2, 3, BOTTLE_S, 0.015, 0.30) + [sb.Disc(0.4, 0.1, 0.015, 0.30)]
+    out, _ = run(discs)
+    assert [len(g.region_ids) for g in out.groups] == [6, 1]
+    lone = out.groups[1]
+    assert lone.info["spacing_source"] == "top_diameter"
+    assert lone.info["spacing_m"] == pytest.approx(0.03, abs=0.006)
+    assert np.isnan(out.debug["median_m"][1])
+    strict, _ = run(discs, min_pack_products=2)
+    assert [len(g.region_ids) for g in strict.groups] == [6]
+
+
+def test_deterministic_and_empty_input():
+    discs = sb.pack(0.0, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30) + [sb.Disc(0.0, 0.04, 0.012, 0.26)]
+    a, _ = run(discs)
+    b, _ = run(discs)
+    assert [g.region_ids for g in a.groups] == [g.region_ids for g in b.groups]
+    np.testing.assert_array_equal(a.debug["edges_kept"], b.debug["edges_kept"])
+    scene = sb.Scene()
+    cap = sb.render(scene, CAM)
+    regions = Regions.from_labels(sb.label_image(scene, CAM), cap)
+    empty = SurfaceGraphGrouper().group(cap, regions, ())
+    assert empty.groups == () and empty.debug["nodes"].shape == (0, 3)
+
+
+def test_helpers():
+    c = np.array([[0, 0, 1.0], [0.08, 0, 1.0], [0.16, 0, 1.0], [0.08, 0.08, 1.0]])
+    pairs, lengths = link_pairs(c, 0.1)
+    assert pairs.tolist() == [[0, 1], [1, 2], [1, 3]]
+    np.testing.assert_allclose(lengths, 0.08)
+    mask = near_neighbour_mask(4, np.array([[0, 1], [0, 3]]), np.array([0.08, 0.113]), 1.2)
+    assert mask.tolist() == [True, False]
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-0.2, 0.2, (20, 2)), np.full(20, 2.5)]
+    pts[:3, 2] += 0.05  # three off-plane nodes
+    normal, offset, inl = plane_ransac(pts, np.tile([0, 0, -1.0], (20, 1)), 0.01, 20.0, 50, rng)
+    assert inl.tolist() == [False] * 3 + [True] * 17
+    np.testing.assert_allclose(normal, [0, 0, -1], atol=1e-9)
+    assert offset == pytest.approx(2.5)
