@@ -15,8 +15,8 @@ PALETTE_BGR: tuple[tuple[int, int, int], ...] = (
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
-def _text(img: np.ndarray, text: str, x: int, y: int, scale: float = 0.45, color=(40, 40, 40),
-          center: bool = False) -> None:
+def _text(img: np.ndarray, text: str, x: int, y: int, scale: float = 0.45,
+          color: tuple[int, int, int] = (40, 40, 40), center: bool = False) -> None:
     if center:
         (w, _), _ = cv2.getTextSize(text, _FONT, scale, 1)
         x -= w // 2

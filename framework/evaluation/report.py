@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 
 from framework.errors import DepalError, OutputExistsError
 from framework.evaluation.chart import rate_chart
@@ -139,7 +140,7 @@ def report_json(report: EvalReport) -> dict[str, Any]:
     }
 
 
-def chart_image(report: EvalReport):
+def chart_image(report: EvalReport) -> np.ndarray:
     """The rates.png image: (H, W, 3) uint8 BGR."""
     series = [(r.spec.name, [r.summary.categories[c].rate for c in report.categories]) for r in report.runs]
     return rate_chart(report.categories, series)

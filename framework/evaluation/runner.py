@@ -7,6 +7,7 @@ import multiprocessing
 import tempfile
 from collections.abc import Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -172,7 +173,11 @@ def _scores(specs: list[RunSpec], scenes: list[Scene], params: EvalParams, worke
     n = min(workers, len(jobs))
     with ProcessPoolExecutor(max_workers=n, mp_context=_pool_context(), initializer=_init_worker,
                              initargs=(specs, scenes, params, extra_plugins)) as pool:
-        yield from pool.map(_work, jobs, chunksize=1)
+        try:
+            yield from pool.map(_work, jobs, chunksize=1)
+        except BrokenProcessPool as exc:
+            raise DepalError(f"an eval worker process died ({exc}); run with --workers 1 to see which scene "
+                             "crashes it") from exc
 
 
 def evaluate(dataset_dir: str | Path, config_paths: Sequence[str | Path] = (), *, gt_as_results: bool = False,
