@@ -163,6 +163,17 @@ def is_depth_exact(capture: Capture) -> bool:
     return bool(np.array_equal(rebuilt, capture.points, equal_nan=True))
 
 
+def exact_result_json(result: Result) -> dict[str, Any]:
+    """The ``depal.result/1`` mapping with poses, sizes and scores at full float precision, so a
+    replay can be compared with the recorded run bit for bit."""
+    data = result_to_json(result)
+    for entry, item in zip(data["items"], result.items, strict=True):
+        entry["pose"] = np.asarray(item.pose, dtype=np.float64).tolist()
+        entry["size"] = [float(v) for v in item.size]
+        entry["score"] = float(item.score)
+    return data
+
+
 # -- the single mapping from output types to archetypes ------------------------------------------
 class _Renderer:
     """Turns one stage output into archetypes on ``rec``; knows nothing about the engine."""
@@ -187,7 +198,11 @@ class _Renderer:
         self.log2d("segment/regions", rr.SegmentationImage(seg))
         for key, arr in out.debug.items():
             a = np.asarray(arr)
-            if a.ndim == 2 and a.shape == lab.shape and np.issubdtype(a.dtype, np.number):
+            if a.ndim != 2 or a.shape != lab.shape:
+                continue
+            if a.dtype == np.bool_:
+                self.log2d(f"segment/debug/{key}", rr.Image(a.astype(np.uint8) * np.uint8(255)))
+            elif np.issubdtype(a.dtype, np.number):
                 self.log2d(f"segment/debug/{key}", rr.Image(to_uint8(a)))
         self.rec.log("segment/stats", rr.AnyValues(regions=len(out),
                                                      area_m2_total=float(np.sum(out.area_m2))))
@@ -479,7 +494,7 @@ class RerunRecorder:
         else:
             self.rec.log(f"{RAW}/points", rr.Tensor(np.ascontiguousarray(capture.points, dtype=np.float32),
                                                     dim_names=["height", "width", "xyz"]))
-        self.rec.log(META, rr.AnyValues(scene=capture.name, index=int(context.index), source=capture.source or "",
+        self.rec.log(META, rr.AnyValues(scene_name=capture.name, index=int(context.index), source=capture.source or "",
                                         camera=json.dumps(cam.to_json()), geometry="depth" if exact else "points",
                                         seed=int(context.seed)))
 
@@ -518,6 +533,6 @@ class RerunRecorder:
         if not self._enabled:
             return
         self._time()
-        self.rec.log(RESULT, rr.AnyValues(json=json.dumps(result_to_json(result)), scene=result.scene,
+        self.rec.log(RESULT, rr.AnyValues(json=json.dumps(exact_result_json(result)), scene_name=result.scene,
                                           items=len(result.items), failures=len(result.failures)))
         self.rec.log(f"{TIMING}/total", rr.Scalars(float(result.timing_ms.get("total", 0.0))))

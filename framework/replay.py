@@ -158,7 +158,7 @@ def read_recording(path: str | Path) -> Recording:
         meta = slot["meta"]
         camera = parse_camera(json.loads(meta["camera"]), path, f"{META}.camera")
         points = slot["points"] if "points" in slot else camera.unproject_depth(slot["depth"])
-        capture = Capture(intensity=slot["intensity"], points=points, camera=camera, name=str(meta["scene"]),
+        capture = Capture(intensity=slot["intensity"], points=points, camera=camera, name=str(meta["scene_name"]),
                           source=str(meta.get("source") or "") or None)
         items = None
         if "result" in slot:
@@ -172,9 +172,11 @@ def rotation_change_deg(a: np.ndarray, b: np.ndarray) -> float:
     """Angle between two item orientations (3x3), treating a half turn about the item's z (the
     ambiguity of a rectangle's +x) as no change."""
     rel = np.asarray(a)[:3, :3].T @ np.asarray(b)[:3, :3]
-    flip = np.diag([-1.0, -1.0, 1.0])
-    cos = [(np.trace(r) - 1.0) / 2.0 for r in (rel, rel @ flip)]
-    return float(np.degrees(np.arccos(np.clip(max(cos), -1.0, 1.0))))
+    angles = []
+    for r in (rel, rel @ np.diag([-1.0, -1.0, 1.0])):
+        sin = np.linalg.norm([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]) / 2.0
+        angles.append(np.arctan2(sin, (np.trace(r) - 1.0) / 2.0))  # well conditioned near 0 and pi
+    return float(np.degrees(min(angles)))
 
 
 def diff_items(old: Iterable[Item], new: Iterable[Item], max_match_m: float = 0.1) -> ItemDiff:
