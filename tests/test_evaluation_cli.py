@@ -86,6 +86,17 @@ def test_gt_as_results_is_100_percent_with_report_files(dataset, tmp_path, capsy
     assert img is not None and img.ndim == 3 and img.shape[0] > 300
 
 
+def test_gt_self_check_warns_about_an_unscorable_item(dataset, tmp_path, capsys):
+    path = dataset / "s0" / "gt.json"
+    data = json.loads(path.read_text())
+    data["items"][0]["pose"][2][3] = -1.0  # top face behind the camera: projects nowhere
+    path.write_text(json.dumps(data))
+    assert main(["eval", str(dataset), "--gt-as-results", "--out", str(tmp_path / "rep")]) == 0
+    captured = capsys.readouterr()
+    assert "83.3% (5 / 6)" in captured.out
+    assert "self-check recognised 5 of 6" in captured.err and "s0/box-0" in captured.err
+
+
 def test_existing_report_is_kept_without_overwrite(dataset, tmp_path, capsys):
     out = tmp_path / "rep"
     out.mkdir()

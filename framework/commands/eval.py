@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from framework.evaluation.runner import EvalReport
 
 DEFAULT_REPORT_ROOT = Path("out") / "eval"
 """Reports go to ``out/eval/<dataset name>`` unless ``--out`` says otherwise."""
@@ -40,6 +44,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=main)
 
 
+def _warn_self_check(report: EvalReport) -> None:
+    """The ground truth scored as detections must recognise every scored item; say so if not."""
+    import sys
+
+    from framework.evaluation.runner import GT_RUN_NAME
+    from framework.evaluation.summary import ALL
+
+    for run in report.runs:
+        st = run.summary.categories[ALL]
+        if run.spec.name == GT_RUN_NAME and st.recognised != st.scored:
+            missed = [f"{s.scene}/{gid}" for s in run.scores if not s.failed
+                      for gid, ok, sc in zip(s.gt_ids, s.recognised, s.scored, strict=True) if sc and not ok]
+            print(f"depal: warning: ground-truth self-check recognised {st.recognised} of {st.scored} items; "
+                  f"not recognised: {', '.join(missed[:10]) or 'items of failed scenes'} (a face behind the "
+                  "camera or a degenerate pose in gt.json?)", file=sys.stderr)
+
+
 def main(args: argparse.Namespace) -> int:
     import sys
 
@@ -61,6 +82,7 @@ def main(args: argparse.Namespace) -> int:
     print(text_table(metric_rows(report)))
     write_report(report, out, overwrite=args.overwrite)
     print(f"report -> {out}")
+    _warn_self_check(report)
     if report.failed:
         print(f"depal: {len(report.failed)} scene run(s) failed:", file=sys.stderr)
         for run, scene, err in report.failed:
