@@ -1,0 +1,356 @@
+"""Segmenter ``watershed_edges``: object surfaces from a luminance x curvature edge map and the
+watershed transform (seed paper, section 3.2.1, eq. 1).
+
+Units and frames: the point map is metres in the camera frame (x right, y down, z forward);
+every threshold is metric (``_m``, ``_m2``, ``_deg``) and converted to pixels with the capture's
+pixel footprint ``z / f`` (median depth of the valid points), so the defaults carry over between
+sensors, resolutions and distances. Only the luminance blur is in pixels (it targets image noise).
+
+The edge value per pixel is ``v = l^(2a) * c^(2(1-a))`` (eq. 1) with
+
+* ``l`` the luminance-gradient magnitude (Scharr on a lightly blurred intensity image), divided by
+  the response of the same filters to an ideal step of ``luminance_contrast``, clipped to [0, 1]
+  and lifted to ``[luminance_floor, 1]``;
+* ``c`` the depth curvature: the distance of the lightly smoothed surface from the mean of its
+  points in a metric window, measured along the normal (0 on any plane, large in creases, grooves
+  and folds), divided by ``crease_depth_m`` (or by ``crease_noise_k`` robust standard deviations
+  of that distance in the capture, when the sensor is noisier), clipped to [0, 1]. Both
+  windows are metric, so ``c`` does not change with distance or
+  resolution.
+
+Why the default ``alpha`` (0.25) and the floor (0.3): with a plain product a pixel is an edge only
+when *both* cues fire. Printed texture (``l`` = 1, ``c`` ~ noise) must stay inside one face, which
+the product gives for free; but two same-coloured touching boxes (``l`` ~ 0, ``c`` = 1 in the
+seam) would vanish. Lifting ``l`` to a floor keeps the product's texture rejection while letting a
+clear geometric edge through on its own: a seam gets ``v = floor^(2a)`` = 0.55, printed texture
+on a flat face ``c^1.5`` ~ 0.05; a boundary where both cues agree reaches 1, and luminance doubles
+the strength of a weak geometric edge. Geometry is the primary cue, luminance the amplifier.
+
+Depth discontinuities (neighbour steps above ``depth_step_m`` and above ``step_noise_k`` times the
+measured neighbour-difference noise) are certain boundaries: ``v`` = 1 there, no marker may sit on
+them, and after the watershed every basin is split along them, so no region crosses a step.
+Invalid pixels belong to no region and never create edges: smoothing is normalised over valid
+pixels only, and a step needs two valid neighbours.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import cv2
+import numpy as np
+from pydantic import Field
+
+from framework.geometry import masked_box_filter
+from framework.hookspecs import hookimpl
+from framework.stages import SEGMENTER, Stage, StageParams
+from framework.types import Capture, Regions
+
+_SCHARR_NORM = 32.0  # Scharr 3x3 response to a unit-slope ramp (per pixel)
+
+
+class WatershedEdges(Stage):
+    """Watershed over the combined luminance/curvature edge map, seeded from low-edge interiors."""
+
+    kind = SEGMENTER
+    name = "watershed_edges"
+
+    class Params(StageParams):
+        alpha: float = Field(default=0.25, ge=0.0, le=1.0)
+        """Weight of luminance vs curvature in eq. 1 (0 = geometry only, 1 = luminance only)."""
+        luminance_floor: float = Field(default=0.3, ge=0.0, lt=1.0)
+        """Lower bound of the normalised luminance cue, so a clear geometric edge without contrast
+        (same-coloured touching boxes) still counts; 0 gives the paper's plain product."""
+        luminance_contrast: float = Field(default=0.15, gt=0.0, le=1.0)
+        """Intensity step (intensity in [0, 1]) at which a luminance edge is certain (l = 1)."""
+        luminance_blur_px: float = Field(default=1.0, ge=0.0, le=5.0)
+        """Gaussian sigma applied to the intensity image before the gradient (image noise)."""
+        smooth_m: float = Field(default=0.003, ge=0.0, le=0.05)
+        """Width of the light NaN-safe box filter applied to the XYZ map (depth noise)."""
+        curvature_window_m: float = Field(default=0.02, gt=0.0, le=0.2)
+        """Width of the local-mean window; the curvature is the surface's distance from that mean."""
+        crease_depth_m: float = Field(default=0.001, gt=0.0, le=0.05)
+        """Deviation from the local mean surface at which a crease or groove is certain (c = 1)."""
+        crease_noise_k: float = Field(default=3.0, ge=0.0, le=100.0)
+        """The certainty scale is at least this many robust standard deviations of the deviation
+        measured in the capture, so sensor noise alone does not reach c = 1."""
+        depth_step_m: float = Field(default=0.01, gt=0.0, le=1.0)
+        """Minimum depth difference between neighbouring valid pixels that is a discontinuity."""
+        step_noise_k: float = Field(default=8.0, ge=0.0, le=100.0)
+        """A step must also exceed this many robust standard deviations of the neighbour depth
+        differences measured in the capture (adapts to the sensor's noise)."""
+        marker_edge_max: float = Field(default=0.2, gt=0.0, lt=1.0)
+        """Edge value below which a pixel may be a surface interior (a watershed seed)."""
+        marker_min_radius_m: float = Field(default=0.003, ge=0.0, le=0.2)
+        """Seeds are interior pixels at least this far from any edge or invalid pixel; also
+        separates surfaces joined by a neck narrower than twice this."""
+        min_region_area_m2: float = Field(default=1.5e-4, ge=0.0, le=10.0)
+        """Regions with a smaller metric area are dropped (a 28 mm cap is 6.2e-4 m2)."""
+
+    def segment(self, capture: Capture) -> Regions:
+        p = self.params
+        valid = capture.valid
+        fp = pixel_footprint_m(capture.points, valid, capture.camera.fx, capture.camera.fy)
+        smooth_px = odd_at_least_1(p.smooth_m / fp)
+        window_px = max(3, odd_at_least_1(p.curvature_window_m / fp))
+        l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
+        l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
+        dev = surface_deviation(capture.points, valid, capture.normals, smooth_px, window_px)
+        scale = max(p.crease_depth_m, p.crease_noise_k * robust_sigma(dev, valid))
+        c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
+        step = depth_steps(capture.points[..., 2], valid, p.depth_step_m, p.step_noise_k)
+        v = edge_value(l, c, p.alpha)
+        v[step] = 1.0
+        c[step] = 1.0
+        markers = interior_markers(v, valid & ~step, p.marker_edge_max,
+                                   p.marker_min_radius_m / fp)
+        labels = watershed_labels(v, markers, valid, step)
+        labels = split_and_filter(labels, valid & ~step, capture.pixel_area_m2, p.min_region_area_m2)
+        return Regions.from_labels(labels, capture, debug={"edge": v, "l": l, "c": c})
+
+
+def odd_at_least_1(size_px: float) -> int:
+    """``size_px`` rounded, then up to the next odd integer (at least 1)."""
+    k = max(1, int(round(size_px)))
+    return k if k % 2 == 1 else k + 1
+
+
+def pixel_footprint_m(points: np.ndarray, valid: np.ndarray, fx: float, fy: float) -> float:
+    """Metric size of one pixel at the capture's median valid depth.
+
+    Parameters
+    ----------
+    points : (H, W, 3) float32 metres.
+    valid : (H, W) bool.
+    fx, fy : focal lengths in pixels.
+
+    Returns
+    -------
+    metres per pixel, ``median(z) / sqrt(fx fy)``; 1 mm per metre of focal length when nothing
+    is valid.
+    """
+    step = max(1, int(np.sqrt(valid.size / 40000)))
+    z = points[::step, ::step, 2][valid[::step, ::step]]
+    zm = float(np.median(z)) if z.size else 1.0
+    return zm / float(np.sqrt(fx * fy))
+
+
+@lru_cache(maxsize=16)
+def _step_response(sigma_px: float) -> float:
+    """Peak gradient magnitude (per pixel) of the blur + Scharr chain for a unit step."""
+    img = np.zeros((9, 33), np.float32)
+    img[:, 16:] = 1.0
+    return float(luminance_gradient(img, sigma_px, None).max())
+
+
+def luminance_gradient(intensity: np.ndarray, sigma_px: float, contrast: float | None) -> np.ndarray:
+    """Luminance-gradient magnitude, optionally normalised to [0, 1].
+
+    Parameters
+    ----------
+    intensity : (H, W) float32 in [0, 1].
+    sigma_px : Gaussian blur sigma in pixels (0 = none).
+    contrast : intensity step at which the output reaches 1; None returns the raw magnitude
+        (intensity units per pixel).
+
+    Returns
+    -------
+    (H, W) float32.
+    """
+    img = np.ascontiguousarray(intensity, dtype=np.float32)
+    if sigma_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+    gx = cv2.Scharr(img, cv2.CV_32F, 1, 0, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.Scharr(img, cv2.CV_32F, 0, 1, borderType=cv2.BORDER_REPLICATE)
+    mag = cv2.magnitude(gx, gy)
+    if contrast is None:
+        return mag * np.float32(1.0 / _SCHARR_NORM)
+    scale = 1.0 / (_SCHARR_NORM * _step_response(float(sigma_px)) * contrast)
+    return np.minimum(mag * np.float32(scale), np.float32(1.0))
+
+
+def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray, smooth_px: int,
+                      window_px: int) -> np.ndarray:
+    """Metric depth curvature: distance of the (lightly smoothed) surface from its local mean.
+
+    ``|(P_smooth - P_window) . n|``: the lightly smoothed point minus the mean of the valid
+    points in a ``window_px`` square, along the surface normal. On any plane (whatever its tilt,
+    even where holes make the window one-sided) the 3D mean of its points lies on the plane, so
+    the deviation is 0; in a crease, groove or fold it grows with the curvature times the window
+    area. Both windows are metric, so the value does not depend on distance or resolution.
+
+    Parameters
+    ----------
+    points : (H, W, 3) float32 metres, NaN where invalid.
+    valid : (H, W) bool.
+    normals : (H, W, 3) float32 unit normals (NaN where unknown).
+    smooth_px : odd width of the light smoothing (1 = none).
+    window_px : odd width of the local-mean window.
+
+    Returns
+    -------
+    (H, W) float32 metres; 0 wherever a needed value is invalid.
+    """
+    ps = masked_box_filter(points, valid, smooth_px) if smooth_px > 1 else points
+    pl = masked_box_filter(points, valid, window_px)
+    d = ps - pl
+    dev = np.abs(d[..., 0] * normals[..., 0] + d[..., 1] * normals[..., 1] + d[..., 2] * normals[..., 2])
+    return np.where(valid & np.isfinite(dev), dev, 0.0).astype(np.float32)
+
+
+def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float:
+    """Robust standard deviation (1.4826 MAD about 0) of ``values[mask]`` on a strided subsample.
+
+    Parameters
+    ----------
+    values, mask : (H, W) arrays.
+    """
+    sample = np.abs(values[::stride, ::stride][mask[::stride, ::stride]])
+    return 1.4826 * float(np.median(sample)) if sample.size else 0.0
+
+
+def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float) -> np.ndarray:
+    """Pixels on either side of a depth discontinuity between two valid 4-neighbours.
+
+    The threshold is ``max(step_m, noise_k * sigma)`` where ``sigma`` is the robust (MAD)
+    standard deviation of horizontal neighbour differences in the capture.
+
+    Parameters
+    ----------
+    z : (H, W) float32 depth in metres (NaN where invalid).
+    valid : (H, W) bool.
+
+    Returns
+    -------
+    (H, W) bool.
+    """
+    zf = np.where(valid, z, 0).astype(np.float32)
+    dzu = np.abs(zf[:, 1:] - zf[:, :-1])
+    dzv = np.abs(zf[1:, :] - zf[:-1, :])
+    pair_u = valid[:, 1:] & valid[:, :-1]
+    pair_v = valid[1:, :] & valid[:-1, :]
+    thr = max(step_m, noise_k * robust_sigma(dzu, pair_u))
+    su = pair_u & (dzu > thr)
+    sv = pair_v & (dzv > thr)
+    out = np.zeros(z.shape, bool)
+    out[:, 1:] |= su
+    out[:, :-1] |= su
+    out[1:, :] |= sv
+    out[:-1, :] |= sv
+    return out
+
+
+def edge_value(l: np.ndarray, c: np.ndarray, alpha: float) -> np.ndarray:
+    """Eq. 1 of the paper: ``v = l^(2 alpha) * c^(2 (1 - alpha))``.
+
+    Parameters
+    ----------
+    l, c : (H, W) float32 in [0, 1].
+
+    Returns
+    -------
+    (H, W) float32 in [0, 1].
+    """
+    el, ec = 2.0 * alpha, 2.0 * (1.0 - alpha)
+    lp = np.ones_like(l) if el == 0 else (l if el == 1 else np.power(l, np.float32(el)))
+    cp = np.ones_like(c) if ec == 0 else (c if ec == 1 else np.power(c, np.float32(ec)))
+    return (lp * cp).astype(np.float32)
+
+
+def interior_markers(v: np.ndarray, allowed: np.ndarray, edge_max: float, min_radius_px: float) -> np.ndarray:
+    """Watershed seeds: connected low-edge interiors at least ``min_radius_px`` from an edge.
+
+    Parameters
+    ----------
+    v : (H, W) float32 edge value in [0, 1].
+    allowed : (H, W) bool, pixels that may be interior (valid, not on a depth step).
+    edge_max : edge value below which a pixel is interior.
+    min_radius_px : distance (pixels) a seed keeps from any non-interior pixel.
+
+    Returns
+    -------
+    (H, W) int32 markers, 0 = unknown, 1..K seeds.
+    """
+    interior = (allowed & (v < edge_max)).astype(np.uint8)
+    if min_radius_px > 1.0:
+        dist = cv2.distanceTransform(interior, cv2.DIST_L2, 3)
+        interior = (dist >= min_radius_px).astype(np.uint8)
+    _, markers = cv2.connectedComponents(interior, connectivity=8, ltype=cv2.CV_32S)
+    return markers
+
+
+@lru_cache(maxsize=8)
+def _checkerboard_cached(h: int, w: int) -> np.ndarray:
+    board = (np.add.outer(np.arange(h), np.arange(w)) % 2 == 0)
+    board.setflags(write=False)
+    return board
+
+
+def _checkerboard(shape: tuple[int, ...]) -> np.ndarray:
+    """(H, W) bool checkerboard (True where u + v is even), cached per shape."""
+    return _checkerboard_cached(int(shape[0]), int(shape[1]))
+
+
+def watershed_labels(v: np.ndarray, markers: np.ndarray, valid: np.ndarray,
+                     barrier: np.ndarray) -> np.ndarray:
+    """Flood the edge map from the markers with ``cv2.watershed``; boundaries, invalid -> 0.
+
+    Parameters
+    ----------
+    v : (H, W) float32 edge value in [0, 1].
+    markers : (H, W) int32 seeds (0 = unknown).
+    valid : (H, W) bool.
+    barrier : (H, W) bool, pixels flooded last (depth steps).
+
+    Returns
+    -------
+    (H, W) int32 labels (0 = no region).
+    """
+    # cv2.watershed floods by the largest per-channel difference between 4-neighbours (a gradient
+    # of its input), not by the input itself. To flood the edge map, channels 0 and 1 carry ``v``
+    # on the two colours of a checkerboard (0 elsewhere), so stepping between neighbours a, b
+    # costs max(v_a, v_b): plateaus of high ``v`` are claimed last and from all sides at once.
+    # Channel 2 jumps 0 -> 255 at barrier pixels (depth steps, invalid): entering one costs the
+    # maximum, so a basin crosses a step only after everything reachable without one is claimed.
+    block = ~valid | barrier
+    v8 = np.where(block, 255, np.clip(v * 254.0 + 0.5, 0, 254)).astype(np.uint8)
+    black = _checkerboard(v.shape)
+    img = cv2.merge([np.where(black, v8, 0).astype(np.uint8), np.where(black, 0, v8).astype(np.uint8),
+                     np.where(block, 255, 0).astype(np.uint8)])
+    labels = np.ascontiguousarray(markers, dtype=np.int32).copy()
+    cv2.watershed(img, labels)
+    labels[(labels < 0) | ~valid] = 0
+    return labels
+
+
+def split_and_filter(labels: np.ndarray, allowed: np.ndarray, pixel_area_m2: np.ndarray,
+                     min_area_m2: float) -> np.ndarray:
+    """Split basins into 4-connected pieces of allowed pixels; drop pieces below a metric area.
+
+    Watershed basins are separated by boundary pixels, so 4-connected components of the
+    labelled, allowed pixels are the basins cut along every depth step.
+
+    Parameters
+    ----------
+    labels : (H, W) int32 watershed labels (0 = none).
+    allowed : (H, W) bool (valid and not on a depth step).
+    pixel_area_m2 : (H, W) float32 metric area of each pixel.
+    min_area_m2 : smallest region kept.
+
+    Returns
+    -------
+    (H, W) int32 labels numbered 1..N (0 = no region).
+    """
+    keep = ((labels > 0) & allowed).astype(np.uint8)
+    n, comp = cv2.connectedComponents(keep, connectivity=4, ltype=cv2.CV_32S)
+    area = np.bincount(comp.ravel(), weights=pixel_area_m2.ravel(), minlength=n)
+    ok = area >= min_area_m2
+    ok[0] = False
+    lut = np.zeros(n, np.int32)
+    lut[ok] = np.arange(1, int(ok.sum()) + 1, dtype=np.int32)
+    return lut[comp]
+
+
+@hookimpl
+def depal_register_stages(registry) -> None:
+    registry.add(WatershedEdges)
