@@ -160,8 +160,13 @@ def label_image(scene: Scene, cam: Camera | None = None) -> np.ndarray:
         px, py = du * z - b.x, dv * z - b.y
         c, s = np.cos(np.radians(b.yaw_deg)), np.sin(np.radians(b.yaw_deg))
         lx, ly = c * px + s * py, -s * px + c * py
-        hit = (np.abs(lx) <= b.size_x / 2) & (np.abs(ly) <= b.size_y / 2) & (z < depth)
-        depth[hit] = z
+        zz = np.full((h, w), z)
+        if b.edge_radius_m > 0:
+            r = b.edge_radius_m
+            d = np.clip(np.minimum(b.size_x / 2 - np.abs(lx), b.size_y / 2 - np.abs(ly)), 0, r)
+            zz = z + r - np.sqrt(r * r - (r - d) ** 2)
+        hit = (np.abs(lx) <= b.size_x / 2) & (np.abs(ly) <= b.size_y / 2) & (zz < depth)
+        depth[hit] = zz[hit]
         labels[hit] = k + 1
     for k, d in enumerate(scene.discs):
         z = H - d.height_m

@@ -1,0 +1,332 @@
+"""Pose estimator ``plane_ransac``: a plane and a minimum-area rectangle per group (paper 3.1, 3.2.3).
+
+Units: metres, degrees; frame: the camera frame (OpenCV: x right, y down, z forward). The
+returned pose is ``camera_from_item`` per FORMATS.md: origin at the top-face centre, +z the
+plane normal towards the camera, +x along the rectangle's longer side (sign chosen so +x has
+a non-negative camera-x component), proper rotation.
+
+Steps:
+
+1. The group's pixels' points; a RANSAC plane (Open3D tensor ``segment_plane``, seeded with
+   ``o3d.utility.random.seed(seed)`` before each call) on an evenly strided subsample of at most
+   ``ransac_max_points``, then inliers over all points and one least-squares refit.
+2. **Box** (no ``spacing_m`` in the group's info): the inlier pixels as an image mask, opened
+   by a ``border_trim_m`` square (thin spurs of flying pixels go), and only the largest
+   8-connected part kept (stray coplanar pixels go). Its outer contour is projected into the
+   plane and ``cv2.minAreaRect`` gives centre, axes and size; a side along the pixel grid is
+   pushed out by ``edge_expand_px`` pixels, because its contour pixel centres lie on average
+   half a pixel inside the true edge (see :func:`edge_inset_m`).
+3. **Pack** (``spacing_m`` in info, from ``surface_graph``): the product centres are projected
+   into the plane; their minimum-area rectangle grown by half the spacing on each side bounds
+   the products' outlines (rows x spacing by cols x spacing, the ground-truth definition).
+
+Score in [0, 1]: (fraction of the group's points that are kept plane inliers) x (rectangle
+fill: the kept pixels' metric area for a box, products x spacing^2 for a pack, over the
+rectangle's area, capped at 1). Expected failures are a returned :class:`PoseFailure`.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import open3d as o3d
+from pydantic import Field
+
+from framework.hookspecs import hookimpl
+from framework.registry import StageRegistry
+from framework.stages import POSE, Stage, StageParams
+from framework.types import Capture, Group, Item, PoseFailure, Regions
+
+o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
+
+
+# -- numeric helpers ---------------------------------------------------------------------------
+def fit_plane(points: np.ndarray, threshold_m: float, iterations: int, probability: float,
+              max_points: int, seed: int) -> tuple[np.ndarray, float, np.ndarray, np.ndarray] | None:
+    """Seeded RANSAC plane (Open3D tensor API) plus one least-squares refit on its inliers.
+
+    RANSAC and the refit use an evenly strided subsample of at most ``max_points`` points (one
+    numpy -> Open3D conversion); the full set is only classified once against the result.
+
+    Parameters
+    ----------
+    points : (N, 3) float32, metres, all finite.
+    threshold_m : inlier distance, metres.
+    iterations : RANSAC iterations (Open3D stops earlier once ``probability`` is reached).
+    probability : RANSAC confidence.
+    max_points : size bound of the subsample.
+    seed : seeds Open3D's generator right before the call.
+
+    Returns
+    -------
+    ``(normal (3,), offset, inliers (N,) bool, centre (3,))`` with ``normal . x + offset = 0``,
+    the normal towards the camera (``normal . centre < 0``) and ``centre`` the mean of the
+    subsample's inliers; or None when no plane is found.
+    """
+    n = len(points)
+    step = max(1, -(-n // max_points))
+    sub = np.ascontiguousarray(points[::step], dtype=np.float32)
+    o3d.utility.random.seed(int(seed))
+    cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor.from_numpy(sub))
+    model, _ = cloud.segment_plane(distance_threshold=float(threshold_m), ransac_n=3,
+                                   num_iterations=int(iterations), probability=float(probability))
+    m = model.numpy().astype(np.float64)
+    norm = np.linalg.norm(m[:3]) if m.shape == (4,) else 0.0
+    if not np.isfinite(m).all() or norm < 1e-12:
+        return None
+    sub64 = sub.astype(np.float64)
+    near = np.abs(sub64 @ (m[:3] / norm) + m[3] / norm) <= threshold_m
+    if near.sum() < 3:
+        return None
+    mu = sub64[near].mean(axis=0)
+    q = sub64[near] - mu
+    _, v = np.linalg.eigh(q.T @ q)
+    normal = v[:, 0]
+    if normal @ mu > 0:
+        normal = -normal
+    offset = float(-normal @ mu)
+    mask = np.abs(points @ normal.astype(np.float32) + np.float32(offset)) <= threshold_m
+    return normal, offset, mask, mu
+
+
+def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Right-handed in-plane axes (e1, e2) with ``e1 x e2 = normal``; e1 follows camera x.
+
+    Parameters
+    ----------
+    normal : (3,) unit vector.
+
+    Returns
+    -------
+    e1, e2 : (3,) unit vectors.
+    """
+    ref = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = ref - (ref @ normal) * normal
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(normal, e1)
+
+
+def min_area_rect(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
+    """Minimum-area rectangle of 2D points, long side first.
+
+    Parameters
+    ----------
+    coords : (K, 2) float64 in-plane coordinates, metres (K >= 1).
+
+    Returns
+    -------
+    centre : (2,) rectangle centre.
+    long_axis : (2,) unit direction of the longer side ((1, 0) for a single point).
+    size : (long, short) side lengths, metres.
+    """
+    off = coords.mean(axis=0)
+    rect = cv2.minAreaRect((coords - off).astype(np.float32))
+    corners = cv2.boxPoints(rect).astype(np.float64)
+    e0, e1 = corners[1] - corners[0], corners[2] - corners[1]
+    l0, l1 = float(np.linalg.norm(e0)), float(np.linalg.norm(e1))
+    if l1 > l0:
+        e0, l0, l1 = e1, l1, l0
+    axis = e0 / l0 if l0 > 0 else np.array([1.0, 0.0])
+    return np.asarray(rect[0], dtype=np.float64) + off, axis, (l0, l1)
+
+
+def pose_from_rect(normal: np.ndarray, origin: np.ndarray, e1: np.ndarray, e2: np.ndarray,
+                   centre2d: np.ndarray, axis2d: np.ndarray) -> np.ndarray:
+    """camera_from_item from an in-plane rectangle.
+
+    Parameters
+    ----------
+    normal : (3,) plane normal towards the camera (item +z).
+    origin : (3,) point of the plane the 2D coordinates are measured from.
+    e1, e2 : (3,) in-plane axes of the 2D coordinates.
+    centre2d : (2,) rectangle centre.
+    axis2d : (2,) unit long-side direction (item +x, flipped to a non-negative camera x).
+
+    Returns
+    -------
+    (4, 4) float64 proper rigid transform.
+    """
+    x = axis2d[0] * e1 + axis2d[1] * e2
+    x /= np.linalg.norm(x)
+    if x[0] < -1e-9 or (abs(x[0]) <= 1e-9 and x[1] < 0):
+        x = -x
+    pose = np.eye(4)
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, np.cross(normal, x), normal
+    pose[:3, 3] = origin + centre2d[0] * e1 + centre2d[1] * e2
+    return pose
+
+
+def edge_inset_m(axis: np.ndarray, size_x_m: float, size_y_m: float, pitch_m: float,
+                 expand_px: float) -> tuple[float, float]:
+    """Expected inset of a rectangle's contour pixel centres from its true edges, per side.
+
+    A side running along the pixel grid has all its boundary pixel centres at the same
+    sub-pixel offset, on average half a pixel inside; a side at any other angle sweeps through
+    all offsets within one pixel of run-out, so its extreme pixel centres touch the edge. The
+    full ``expand_px`` applies to grid-aligned sides and fades to 0 once a side drifts by one
+    pixel across its length.
+
+    Parameters
+    ----------
+    axis : (3,) the rectangle's +x axis in the camera frame (its x, y parts give the image angle).
+    size_x_m, size_y_m : measured side lengths, metres.
+    pitch_m : pixel footprint on the plane, metres.
+    expand_px : inset of a grid-aligned side, pixels.
+
+    Returns
+    -------
+    (inset of the sides bounding x, inset of the sides bounding y), metres.
+    """
+    ang = np.arctan2(axis[1], axis[0])
+    off = abs(np.sin(2.0 * ang)) / 2.0  # ~ sine of the angle to the nearest image axis
+    run_y = size_y_m / pitch_m * off    # drift of the sides that bound x (they run along y)
+    run_x = size_x_m / pitch_m * off
+    return (expand_px * pitch_m * max(0.0, 1.0 - run_y), expand_px * pitch_m * max(0.0, 1.0 - run_x))
+
+
+def largest_part(mask: np.ndarray, trim_px: int) -> np.ndarray:
+    """Open a binary mask by a ``2 trim_px + 1`` square, keep the largest 8-connected part.
+
+    Parameters
+    ----------
+    mask : (h, w) uint8 {0, 1}, with at least ``trim_px + 1`` empty pixels of border.
+    trim_px : opening radius in pixels (0: no opening).
+
+    Returns
+    -------
+    (h, w) bool (all False when nothing survives).
+    """
+    if trim_px > 0:
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (2 * trim_px + 1, 2 * trim_px + 1))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, kernel)
+    n, lab = cv2.connectedComponents(mask, connectivity=8)
+    if n < 2:
+        return np.zeros(mask.shape, dtype=bool)
+    if n == 2:
+        return lab == 1
+    best = 1 + int(np.argmax(np.bincount(lab.ravel(), minlength=n)[1:]))
+    return lab == best
+
+
+def plane_pixel_area_m2(points: np.ndarray, normal: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """Metric area each pixel covers on a plane: ``z^3 / (fx fy |n . p|)``.
+
+    Parameters
+    ----------
+    points : (N, 3) camera-frame points on the plane, metres.
+    normal : (3,) plane unit normal.
+
+    Returns
+    -------
+    (N,) square metres.
+    """
+    z = points[:, 2]
+    return z ** 3 / (fx * fy * np.maximum(np.abs(points @ normal), 1e-9))
+
+
+class PlaneRansac(Stage):
+    """RANSAC plane + minimum-area rectangle: a box top, or a pack from its product centres."""
+
+    kind = POSE
+    name = "plane_ransac"
+
+    class Params(StageParams):
+        distance_threshold_m: float = Field(default=0.005, gt=0.0, le=0.1)
+        """A point is a plane inlier within this distance of the plane."""
+        ransac_iterations: int = Field(default=200, ge=1, le=100000)
+        """Maximum RANSAC iterations (Open3D stops earlier at ``ransac_probability``)."""
+        ransac_probability: float = Field(default=0.9999, gt=0.0, le=1.0)
+        """RANSAC confidence of having drawn an all-inlier sample."""
+        ransac_max_points: int = Field(default=3000, ge=3)
+        """RANSAC runs on an evenly strided subsample of at most this many points."""
+        min_points: int = Field(default=20, ge=3)
+        """Groups with fewer measured pixels fail ("too few points")."""
+        min_inlier_ratio: float = Field(default=0.3, ge=0.0, le=1.0)
+        """The plane must explain at least this fraction of the group's points."""
+        border_trim_m: float = Field(default=0.003, ge=0.0, le=0.1)
+        """Box: the inlier mask is opened by a square of this half-size, removing thinner spurs."""
+        edge_expand_px: float = Field(default=0.5, ge=0.0, le=5.0)
+        """Box: a rectangle side along the pixel grid is pushed out by this many pixel footprints."""
+        min_side_m: float = Field(default=0.01, gt=0.0)
+        """A rectangle with a shorter side is degenerate (failure)."""
+
+    params: Params
+
+    def estimate(self, capture: Capture, regions: Regions, group: Group) -> Item | PoseFailure:
+        """Pose and size of one group, or a :class:`PoseFailure` with the reason."""
+        p = self.params
+        ids = tuple(int(r) for r in group.region_ids)
+        idx = regions.pixels_of(ids)
+        if idx.size < p.min_points:
+            return PoseFailure(f"too few points: {idx.size} < min_points {p.min_points}", region_ids=ids)
+        flat = capture.points.reshape(-1, 3)
+        pts = np.take(flat, idx, axis=0)
+        fit = fit_plane(pts, p.distance_threshold_m, p.ransac_iterations, p.ransac_probability,
+                        p.ransac_max_points, self.seed)
+        if fit is None:
+            return PoseFailure("no plane found", region_ids=ids)
+        normal, offset, inl, origin = fit
+        ratio = float(inl.mean())
+        if ratio < p.min_inlier_ratio:
+            return PoseFailure(f"plane explains only {ratio:.0%} of {idx.size} points "
+                               f"(min_inlier_ratio {p.min_inlier_ratio})", region_ids=ids)
+        e1, e2 = plane_basis(normal)
+        spacing = group.info.get("spacing_m") if group.info else None
+        if spacing is not None and np.isfinite(spacing) and spacing > 0:
+            return self._pack(regions, group, ids, float(spacing), normal, origin, e1, e2, ratio)
+        return self._box(capture, ids, idx, inl, normal, origin, e1, e2)
+
+    def _box(self, capture: Capture, ids: tuple[int, ...], idx: np.ndarray, inl: np.ndarray,
+             normal: np.ndarray, origin: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> Item | PoseFailure:
+        p = self.params
+        cam = capture.camera
+        h, w = capture.shape
+        f = 0.5 * (cam.fx + cam.fy)
+        pitch = float(origin[2]) / f  # metres per pixel on the plane (view-aligned approximation)
+        trim = int(round(p.border_trim_m / pitch)) if pitch > 0 else 0
+        v, u = np.divmod(idx[inl], w)
+        pad = trim + 1
+        u0, v0 = int(u.min()) - pad, int(v.min()) - pad
+        mask = np.zeros((int(v.max()) - v0 + 1 + pad, int(u.max()) - u0 + 1 + pad), dtype=np.uint8)
+        mask[v - v0, u - u0] = 1
+        part = largest_part(mask, trim)
+        kept = int(part.sum())
+        if kept < p.min_points:
+            return PoseFailure(f"too few points after border trimming: {kept} < min_points {p.min_points}",
+                               region_ids=ids)
+        contours, _ = cv2.findContours(part.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        cont = max(contours, key=len).reshape(-1, 2)
+        flat = capture.points.reshape(-1, 3)
+        rim = flat[(cont[:, 1] + v0) * w + cont[:, 0] + u0].astype(np.float64) - origin
+        centre, axis, (sx, sy) = min_area_rect(np.stack([rim @ e1, rim @ e2], axis=1))
+        gx, gy = edge_inset_m(axis[0] * e1 + axis[1] * e2, sx, sy, pitch, p.edge_expand_px)
+        sx, sy = sx + 2.0 * gx, sy + 2.0 * gy
+        if sy < p.min_side_m:
+            return PoseFailure(f"degenerate rectangle: {sx:.3f} x {sy:.3f} m (min_side_m {p.min_side_m})",
+                               region_ids=ids)
+        kept_area = float(kept * plane_pixel_area_m2(origin[None, :], normal, cam.fx, cam.fy)[0])
+        fill = min(1.0, kept_area / (sx * sy))
+        score = float(np.clip(kept / idx.size, 0.0, 1.0) * fill)
+        pose = pose_from_rect(normal, origin, e1, e2, centre, axis)
+        return Item(kind="box", pose=pose, size=(sx, sy), score=score, region_ids=ids)
+
+    def _pack(self, regions: Regions, group: Group, ids: tuple[int, ...], spacing: float, normal: np.ndarray,
+              origin: np.ndarray, e1: np.ndarray, e2: np.ndarray, ratio: float) -> Item | PoseFailure:
+        p = self.params
+        centres = group.info.get("centres_m")
+        if centres is None or np.shape(centres) != (len(ids), 3):
+            centres = regions.centroid[[regions.index_of[r] for r in ids]]
+        rel = np.asarray(centres, dtype=np.float64) - origin
+        centre, axis, (sx, sy) = min_area_rect(np.stack([rel @ e1, rel @ e2], axis=1))
+        sx, sy = sx + spacing, sy + spacing
+        if sy < p.min_side_m:
+            return PoseFailure(f"degenerate rectangle: {sx:.3f} x {sy:.3f} m (min_side_m {p.min_side_m})",
+                               region_ids=ids)
+        fill = min(1.0, len(ids) * spacing * spacing / (sx * sy))
+        pose = pose_from_rect(normal, origin, e1, e2, centre, axis)
+        return Item(kind="shrink_wrap", pose=pose, size=(sx, sy), score=float(ratio * fill), region_ids=ids)
+
+
+@hookimpl
+def depal_register_stages(registry: StageRegistry) -> None:
+    registry.add(PlaneRansac)
