@@ -39,6 +39,8 @@ from framework.io import result_to_json
 from framework.types import Capture, Classification, Grouping, Item, PoseFailure, Regions, Result
 
 APPLICATION_ID = "depal"
+RERUN_OFF = frozenset({"0", "off", "false", "no"})
+"""Values of the env var ``RERUN`` that switch recording off (as the Rerun SDK reads it)."""
 TIMELINE = "scene"
 IMAGE_FRAME = "image"
 """Named transform frame of pixel coordinates, defined by the Pinhole at ``inputs/camera``."""
@@ -64,6 +66,7 @@ EXTRA_COLORS: tuple[tuple[int, int, int], ...] = (
     (0, 158, 115), (204, 121, 167), (240, 228, 66), (213, 94, 0), (0, 114, 178))
 KEPT_COLOR = 0x33CC33FF
 CUT_COLOR = 0xE6302BFF
+PRUNED_COLOR = 0x80808060
 AXIS_LENGTH_M = 0.08
 """Length of the drawn item axes (x red, y green, z blue)."""
 
@@ -145,14 +148,17 @@ def lookup(keys: np.ndarray, values: np.ndarray, query: np.ndarray, fill: Any = 
 
 
 def label_image(labels: np.ndarray, ids: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Per-pixel ``values`` of each pixel's region: (H, W) uint16 class / group image.
+    """Per-pixel ``values`` of each pixel's region: (H, W) uint8 (uint16 when a value exceeds
+    255) class / group image.
 
     ``labels`` is the (H, W) int32 region image, ``values[i]`` the uint16 value of region
     ``ids[i]``; pixels of no listed region get 0.
     """
     n = int(max(labels.max(initial=0), ids.max(initial=0))) + 1
-    lut = np.zeros(n, dtype=np.uint16)
-    lut[np.asarray(ids, dtype=np.int64)] = np.asarray(values, dtype=np.uint16)
+    vals = np.asarray(values, dtype=np.int64)
+    dtype = np.uint8 if vals.max(initial=0) < 256 else np.uint16
+    lut = np.zeros(n, dtype=dtype)
+    lut[np.asarray(ids, dtype=np.int64)] = vals.astype(dtype)
     return lut[np.clip(labels, 0, n - 1)]
 
 
@@ -258,7 +264,7 @@ class _Renderer:
             front = ok & (node_xyz[:, 2] > 0)
             uv = capture.camera.project(np.where(front[:, None], node_xyz, 1.0))
             strips3, strips2, colors_e, n_kept, n_cut = [], [], [], 0, 0
-            for key, color in (("edges_kept", KEPT_COLOR), ("edges_cut", CUT_COLOR)):
+            for key, color in (("edges_kept", KEPT_COLOR), ("edges_cut", CUT_COLOR), ("edges_pruned", PRUNED_COLOR)):
                 if key not in dbg:
                     continue
                 e = np.asarray(dbg[key], dtype=np.int64).reshape(-1, 2)
@@ -272,19 +278,21 @@ class _Renderer:
                 colors_e.append(np.full(ia.size, color, dtype=np.uint32))
                 if key == "edges_kept":
                     n_kept = int(ia.size)
-                else:
+                elif key == "edges_cut":
                     n_cut = int(ia.size)
             if strips3:
                 s3, s2, ce = np.concatenate(strips3), np.concatenate(strips2), np.concatenate(colors_e)
                 self.rec.log(f"{base}/graph", rr.LineStrips3D(s3, colors=ce, radii=0.002))
                 self.log2d(f"{base}/graph2d", rr.LineStrips2D(s2, colors=ce, radii=1.0))
-            facts = {k: float(dbg[k]) for k in ("median_m", "tolerance_m") if k in dbg}
+            facts = {k: np.asarray(dbg[k], dtype=np.float64).ravel() for k in ("median_m", "tolerance_m")
+                     if k in dbg}
             self.rec.log(f"{base}/stats", rr.AnyValues(groups=len(out.groups), edges_kept=n_kept,
                                                        edges_cut=n_cut, **facts))
-            text = ", ".join(f"{k} {v * 1000:.1f} mm" for k, v in facts.items())
+            text = "; ".join(f"{k.removesuffix('_m')} " + ", ".join(f"{x * 1000:.1f}" for x in v[:12]) + " mm"
+                             for k, v in facts.items())
             self.rec.log(f"{base}/log", rr.TextLog(
-                f"{len(out.groups)} group(s); edges kept {n_kept}, cut {n_cut}" + (f"; {text}" if text else ""),
-                level=rr.TextLogLevel.INFO))
+                f"{len(out.groups)} group(s); edges kept {n_kept} (green), cut {n_cut} (red)"
+                + (f"; {text}" if text else ""), level=rr.TextLogLevel.INFO))
         else:
             self.rec.log(f"{base}/stats", rr.AnyValues(groups=len(out.groups)))
 
@@ -387,8 +395,9 @@ class RerunRecorder:
         self.spec = spec if spec is not None else RecordingSpec()
         if self.path.exists():
             raise OutputExistsError(self.path)
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4()), default_enabled=enabled)
-        self._enabled = self.rec.is_enabled()
+        # no stream at all when off: a disabled stream still warns on flush/disconnect at exit
+        self._enabled = enabled and os.environ.get("RERUN", "").strip().lower() not in RERUN_OFF
+        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=str(uuid.uuid4())) if self._enabled else None
         self._tmp: Path | None = None
         self._step = -1
         self._config_text: str | None = None
@@ -514,7 +523,12 @@ class RerunRecorder:
         if render is None:
             render = next((fn for t, fn in RENDERERS.items() if isinstance(output, t)), None)
         if render is not None:
-            render(self._renderer, output, capture, route)
+            try:
+                render(self._renderer, output, capture, route)
+            except Exception as exc:  # a debug view must never stop a production run
+                self.rec.log(f"{stage}/render_error", rr.TextLog(
+                    f"could not render {type(output).__name__} of plugin {plugin!r}: {type(exc).__name__}: {exc}",
+                    level=rr.TextLogLevel.WARN))
         self.rec.log(f"{TIMING}/{stage}" + (f"/{route}" if route else ""), rr.Scalars(float(elapsed_ms)))
 
     @hookimpl
