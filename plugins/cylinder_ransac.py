@@ -18,8 +18,9 @@ Method:
    ``distance_threshold_m`` and its normal is within ``normal_threshold_deg`` of the radial
    direction. The cost is MSAC (truncated squared distance).
 3. Levenberg-Marquardt refinement in numpy of axis point, direction and radius on the inliers
-   (two rounds, the inliers re-selected in between), then the extent along the axis from the
-   inliers' robust percentiles (corrected for the trimmed tails).
+   (two rounds, the inliers re-selected in between), then the extent along the axis from robust
+   percentiles (corrected for the trimmed tails) of the points on the surface (distance test
+   only: the capture's smoothed normals near an end mix in the cap or floor).
 
 Pose (FORMATS.md): the top face is the rectangle bounding the cylinder seen from above. +x is
 along the axis, +z is the direction perpendicular to the axis that points most towards the
@@ -96,7 +97,7 @@ class CylinderRansac(Stage):
         """Largest angle between the axis and the image plane for a lying cylinder (degrees);
         a steeper axis is a standing cylinder and fails, advising plane_ransac for its top disc."""
         extent_trim: float = Field(default=0.01, ge=0.0, lt=0.25)
-        """Fraction of inliers ignored at each end of the axis when measuring the length; the
+        """Fraction of the surface points ignored at each end of the axis when measuring the length; the
         length is rescaled by 1 / (1 - 2 * extent_trim), exact for points uniform along the axis."""
 
         @model_validator(mode="after")
@@ -110,15 +111,16 @@ class CylinderRansac(Stage):
 
     def estimate(self, capture: Capture, regions: Regions, group: Group) -> Item | PoseFailure:
         """Fit a lying cylinder to the group; an :class:`Item` or a :class:`PoseFailure`."""
-        idx = regions.pixels_of(group.region_ids)
+        ids = tuple(int(r) for r in group.region_ids)
+        idx = regions.pixels_of(ids)
         pts = capture.points.reshape(-1, 3)[idx].astype(np.float64)
         nrm = capture.normals.reshape(-1, 3)[idx].astype(np.float64)
         ok = np.isfinite(pts).all(axis=1) & np.isfinite(nrm).all(axis=1)
         fit = fit_cylinder(pts[ok], nrm[ok], self.params, np.random.default_rng(self.seed))
         if isinstance(fit, str):
-            return PoseFailure(fit, region_ids=group.region_ids)
+            return PoseFailure(fit, region_ids=ids)
         pose, size, score = fit
-        return Item(kind="box", pose=pose, size=size, score=score, region_ids=group.region_ids)
+        return Item(kind="box", pose=pose, size=size, score=score, region_ids=ids)
 
 
 def fit_cylinder(points: np.ndarray, normals: np.ndarray, params: CylinderRansac.Params,
@@ -139,7 +141,7 @@ def fit_cylinder(points: np.ndarray, normals: np.ndarray, params: CylinderRansac
     p = params
     n = len(points)
     if n < p.min_points:
-        return f"{n} points with normals, fewer than min_points={p.min_points}"
+        return f"too few points: {n} with a normal < min_points {p.min_points}"
     origin = points.mean(axis=0)
     local = points - origin
     cos_thr = float(np.cos(np.radians(p.normal_threshold_deg)))
@@ -173,7 +175,10 @@ def fit_cylinder(points: np.ndarray, normals: np.ndarray, params: CylinderRansac
     if tilt > p.max_axis_tilt_deg:
         return (f"cylinder axis {tilt:.1f} deg out of the image plane (> max_axis_tilt_deg="
                 f"{p.max_axis_tilt_deg}): a standing cylinder; fit its top disc with plane_ransac")
-    lo, hi = axis_extent(local[inl], cyl, p.extent_trim)
+    # the extent uses distance alone: the smoothed normals of the last few pixels before an end
+    # mix in the end cap or the floor and would fail the normal test, shortening the cylinder
+    on_surface = np.abs(surface_distance(local, cyl)) < p.distance_threshold_m
+    lo, hi = axis_extent(local[on_surface], cyl, p.extent_trim)
     rms = float(np.sqrt(np.mean(surface_distance(local[inl], cyl) ** 2)))
     mid = cyl.point + cyl.axis * (lo + hi) / 2.0 + origin
     pose, size = top_face_pose(mid, cyl.axis, cyl.radius, hi - lo)
@@ -235,7 +240,7 @@ def msac_costs(points: np.ndarray, normals: np.ndarray, centres: np.ndarray, axe
     """MSAC cost of every hypothesis on every point, with matrix products (float32, in place).
 
     A point's cost is its squared surface distance when it is an inlier (distance below
-    ``threshold`` and normal within ``arccos(cos_thr)`` of the radial direction), else
+    ``threshold`` and normal within ``arccos(cos_thr)`` of the outward radial direction), else
     ``threshold**2``.
 
     Parameters
@@ -264,8 +269,7 @@ def msac_costs(points: np.ndarray, normals: np.ndarray, centres: np.ndarray, axe
     radial_n *= along                                                 # (p - c) . n - along (a . n)
     np.subtract(nv @ c_t, radial_n, out=radial_n)
     np.subtract(np.einsum("ij,ij->i", p, nv)[:, None], radial_n, out=radial_n)
-    np.abs(radial_n, out=radial_n)
-    ok = radial_n > f32(cos_thr) * rho
+    ok = radial_n > f32(cos_thr) * rho                                # outward: faces the camera
     rho -= radii.astype(f32)[None, :]
     np.abs(rho, out=rho)                                              # surface distance
     ok &= rho < f32(threshold)
@@ -290,7 +294,10 @@ def surface_distance(points: np.ndarray, cyl: Cylinder) -> np.ndarray:
 
 def inliers(points: np.ndarray, normals: np.ndarray, cyl: Cylinder, threshold: float,
             cos_thr: float) -> np.ndarray:
-    """(N,) bool: within ``threshold`` m of the surface and normal within the angle of the radial.
+    """(N,) bool: within ``threshold`` m of the surface and the normal within ``arccos(cos_thr)``
+    of the outward radial direction (a camera-facing normal on the visible side of a convex
+    cylinder points outwards; the line diametrically opposite, e.g. the floor under the axis,
+    has the opposite sign and is rejected).
 
     Parameters
     ----------
@@ -298,7 +305,7 @@ def inliers(points: np.ndarray, normals: np.ndarray, cyl: Cylinder, threshold: f
     """
     dv, t, rho = _axial(points, cyl.point, cyl.axis)
     radial_n = np.einsum("ij,ij->i", dv, normals) - t * (normals @ cyl.axis)
-    return (np.abs(rho - cyl.radius) < threshold) & (np.abs(radial_n) > cos_thr * rho)
+    return (np.abs(rho - cyl.radius) < threshold) & (radial_n > cos_thr * rho)
 
 
 def _perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
