@@ -2,7 +2,7 @@
 
 Pipeline: the ``watershed_edges`` segmenter and the ``single`` / ``surface_graph`` groupers when
 they are installed (else the in-test stand-ins of test_recording), the in-test area classifier
-and rectangle pose. Prints the median times; asserts recording off < 2 % and on < 50 %.
+and rectangle pose. Prints the best of 5 interleaved times; asserts recording off < 2 % and on < 50 %.
 Run: ``.venv/bin/pytest tests/test_recording_cost.py -m slow -s``.
 """
 
@@ -24,6 +24,12 @@ from framework.plugin_manager import get_plugin_manager
 from framework.recording import RerunRecorder
 
 pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(autouse=True)
+def _opt_in(request):
+    if "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("benchmark: opt in with -m slow")
 
 
 def big_scene(exact_depth: bool):
@@ -53,14 +59,15 @@ def config(pm) -> dict:
 
 
 def interleaved_ms(fns: dict, n: int) -> dict[str, float]:
-    """Median wall time in ms of each callable, run in turn ``n`` times (so drift hits all alike)."""
+    """Best wall time in ms of each callable, run in turn ``n`` times (so drift hits all alike;
+    the minimum is the least disturbed by other processes on a shared machine)."""
     times: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(n):
         for key, fn in fns.items():
             t0 = time.perf_counter()
             fn()
             times[key].append((time.perf_counter() - t0) * 1000.0)
-    return {k: float(np.median(v)) for k, v in times.items()}
+    return {k: float(np.min(v)) for k, v in times.items()}
 
 
 @pytest.mark.parametrize("exact_depth", [False, True], ids=["points", "depth"])
