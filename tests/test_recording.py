@@ -264,6 +264,15 @@ def test_every_stage_entity_exists(recorded):
     assert not any(p.startswith("/errors") for p in paths)
 
 
+def test_point_cloud_is_decimated_by_stride(recorded):
+    path, cfg, _ = recorded
+    stride = cfg.config.recording.point_stride_px
+    counts = [len(v) for ch in RrdReader(path).stream() if ch.entity_path == "/inputs/points"
+              for v in ch.to_record_batch().column("Points3D:positions").to_pylist()]
+    cap = make_capture()
+    assert stride == 2 and counts[0] == int(cap.valid[::stride, ::stride].sum()) == 96 * 80
+
+
 def test_graph_is_one_entity_with_kept_and_cut_edges(recorded):
     path, _, _ = recorded
     for chunk in RrdReader(path).stream():
@@ -421,3 +430,17 @@ def test_cli_run_record_replay_view(cli_env, capsys, monkeypatch):
     assert cli_main(["view", "again.rrd"]) == 0
     assert "rerun again.rrd" in capsys.readouterr().out
     assert cli_main(["view", "missing.rrd"]) == 2
+
+
+def test_cli_config_recording_section(cli_env):
+    tmp, _ = cli_env
+    cfg = json.loads(json.dumps(CONFIG))
+    cfg["recording"] = {"enabled": True, "path": "site/run.rrd", "point_stride_px": 8}
+    (tmp / "on.yaml").write_text(yaml.safe_dump(cfg))
+    assert cli_main(["run", "s1", "--config", "on.yaml", "--quiet"]) == 0
+    assert [s.capture.name for s in read_recording(tmp / "site" / "run.rrd").scenes] == ["s1"]
+    # the configured file now exists: the next run refuses rather than overwrite it
+    assert cli_main(["run", "s1", "--config", "on.yaml", "--quiet", "--overwrite"]) == 2
+    # --record FILE beats the configured path
+    assert cli_main(["run", "s1", "--config", "on.yaml", "--quiet", "--overwrite", "--record", "cli.rrd"]) == 0
+    assert (tmp / "cli.rrd").is_file()
