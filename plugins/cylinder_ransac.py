@@ -167,8 +167,11 @@ def fit_cylinder(points: np.ndarray, normals: np.ndarray, params: CylinderRansac
             return "cylinder refinement diverged"
     inl = inliers(local, normals, cyl, p.distance_threshold_m, cos_thr)
     ratio = float(inl.mean())
-    if not p.min_radius_m <= cyl.radius <= p.max_radius_m:
-        return f"fitted radius {cyl.radius:.4f} m outside [{p.min_radius_m}, {p.max_radius_m}] m"
+    if cyl.radius > p.max_radius_m:
+        return (f"fitted radius {cyl.radius:.3f} m above max_radius_m={p.max_radius_m} "
+                "(a nearly flat surface: fit it with plane_ransac)")
+    if cyl.radius < p.min_radius_m:
+        return f"fitted radius {cyl.radius:.4f} m below min_radius_m={p.min_radius_m}"
     if ratio < p.min_inlier_ratio:
         return f"only {ratio:.0%} of {n} points support the cylinder, below min_inlier_ratio={p.min_inlier_ratio}"
     tilt = float(np.degrees(np.arcsin(min(1.0, abs(float(cyl.axis @ OPTICAL_AXIS))))))
@@ -316,7 +319,7 @@ def _perpendicular_basis(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return u, np.cross(a, u)
 
 
-def refine_cylinder(points: np.ndarray, cyl: Cylinder, iterations: int, tol: float = 1e-8) -> Cylinder:
+def refine_cylinder(points: np.ndarray, cyl: Cylinder, iterations: int, tol: float = 1e-6) -> Cylinder:
     """Levenberg-Marquardt least squares of ``surface_distance`` over axis point, direction, radius.
 
     Five parameters per step in the local frame (a, u, v) of the current axis: the direction

@@ -270,8 +270,12 @@ def test_a_flat_box_top_region_is_a_pose_failure():
     assert isinstance(out, PoseFailure) and not out and out.reason and out.region_ids == (1,)
 
 
-def test_through_the_engine_with_the_toy_segmenter(write_yaml, toy_pm, roll_capture):
-    capture, _, gt_pose, gt_size = roll_capture
+def test_through_the_engine_with_the_toy_segmenter(write_yaml, toy_pm):
+    """A roll and a flat carton both routed to cylinder_ransac: the roll is found, the carton is
+    a recorded PoseFailure (not an exception, not a bogus cylinder)."""
+    scene = sb.Scene(boxes=[sb.BoxTop(-0.55, 0.35, 0.30, 0.20, 0.25)])
+    capture, _ = render_with_cylinder(ROLL, scene=scene, cam=CAM, seed=2)
+    gt_pose, gt_size = expected_pose(ROLL.axis_midpoint(2.8), ROLL.radius_m, ROLL.length_m, ROLL.yaw_deg)
     cfg = {"seed": 4,
            "segmenter": {"plugin": "toy_depth", "params": {"min_height_m": 0.03}},
            "classifier": {"plugin": "toy_area", "params": {"big_area_m2": 0.02}},
@@ -279,10 +283,30 @@ def test_through_the_engine_with_the_toy_segmenter(write_yaml, toy_pm, roll_capt
                               "pose": {"plugin": "cylinder_ransac", "params": {"normal_threshold_deg": 20}}},
                       "small": "drop"}}
     result = Engine(load_config(write_yaml("cyl.yaml", cfg)), pm=toy_pm).run(capture)
-    assert len(result.items) == 1 and not result.failures
+    assert len(result.items) == 1 and len(result.failures) == 1
     item = result.items[0]
     assert item.stages == {"grouper": "toy_single", "pose": "cylinder_ransac"} and item.kind == "box"
     check_against_truth(item, gt_pose, gt_size)
+    assert result.failures[0].stages["pose"] == "cylinder_ransac" and result.failures[0].reason
+
+
+def test_a_20k_point_region_is_fast():
+    """The measured median is ~9 ms on 2 cores (see the plugin's report); the bound leaves room
+    for a loaded machine."""
+    import time
+
+    cam = sb.camera(640, 512, fx=1000.0)  # 2.8 mm pixels: a 0.45 x 0.3 m roll covers ~20k pixels
+    capture, hit = render_with_cylinder(LyingCylinder(0.08, -0.05, 0.15, 0.45, yaw_deg=20.0), cam=cam)
+    regions = Regions.from_labels(hit.astype(np.int32), capture)
+    assert 19000 < regions.pixel_count[0] < 21000
+    est, group = estimator(), Group(region_ids=(1,))
+    est.estimate(capture, regions, group)  # builds the capture's normals and pixel index once
+    times = []
+    for _ in range(7):
+        t0 = time.perf_counter()
+        est.estimate(capture, regions, group)
+        times.append(time.perf_counter() - t0)
+    assert float(np.median(times)) < 0.06
 
 
 def test_much_closer_to_the_truth_than_plane_ransac(roll_capture):
