@@ -35,7 +35,12 @@ x >= y.
 Standing cylinders (axis within ``max_axis_tilt_deg`` of the image plane is "lying"; steeper is
 standing) are not handled: from above only their flat top disc is visible, which is the plane
 fitter's job, so the estimator returns a :class:`~framework.types.PoseFailure` advising
-``plane_ransac``.
+``plane_ransac`` (a region of only the flat disc fails earlier, as flat: parallel normals or a
+radius above ``max_radius_m``; one that shows some of the side fails on the axis tilt).
+
+Score in [0, 1]: inlier ratio x (1 - inlier RMS distance / ``distance_threshold_m``). Every
+expected failure (too few points, flat, radius out of range, too few inliers, standing axis,
+diverged refinement) is a returned ``PoseFailure`` with the reason.
 """
 
 from __future__ import annotations
@@ -149,7 +154,7 @@ def fit_cylinder(points: np.ndarray, normals: np.ndarray, params: CylinderRansac
                               p.min_radius_m, p.max_radius_m, rng)
     if hyp is None:
         return ("no usable cylinder hypothesis: normal pairs are nearly parallel or give a radius outside "
-                f"[{p.min_radius_m}, {p.max_radius_m}] m (a flat surface?)")
+                f"[{p.min_radius_m}, {p.max_radius_m}] m (a flat surface? fit it with plane_ransac)")
     sub = rng.choice(n, size=p.score_points, replace=False) if n > p.score_points else np.arange(n)
     cost = msac_costs(local[sub], normals[sub], *hyp, p.distance_threshold_m, cos_thr)
     best = int(np.argmin(cost))
