@@ -1,0 +1,187 @@
+"""The ``watershed_edges`` segmenter on small top-down scenes with known faces (1.4 mm/px at
+2.8 m, as the paper's sensor): counts, metric areas and IoU with the true face masks."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scene_builder as sb
+from pydantic import ValidationError
+
+from framework.types import Capture
+from plugins import watershed_edges as we
+
+CAM = sb.camera(320, 256, 2000.0)  # 1.4 mm per pixel at 2.8 m
+
+
+def segment(scene: sb.Scene, cam=CAM, **render_kw):
+    cap = sb.render(scene, cam, **render_kw)
+    return cap, we.WatershedEdges().segment(cap)
+
+
+def best_match(regions, truth: np.ndarray) -> tuple[int, float]:
+    """Region id with the highest IoU against a boolean truth mask, and that IoU."""
+    ids, counts = np.unique(regions.labels[truth], return_counts=True)
+    best, best_iou = 0, 0.0
+    for rid, _ in zip(ids, counts, strict=True):
+        if rid == 0:
+            continue
+        mask = regions.labels == rid
+        iou = float((mask & truth).sum() / (mask | truth).sum())
+        if iou > best_iou:
+            best, best_iou = int(rid), iou
+    return best, best_iou
+
+
+def face_ids(regions, truth_labels: np.ndarray, k: int, min_iou: float) -> int:
+    rid, iou = best_match(regions, truth_labels == k)
+    assert iou >= min_iou, f"face {k}: best IoU {iou:.2f} < {min_iou}"
+    return rid
+
+
+def test_printed_box_top_stays_one_region():
+    box = sb.BoxTop(0.0, 0.0, 0.26, 0.18, 0.4, stripes=True)
+    scene = sb.Scene(boxes=[box])
+    cap, regions = segment(scene)
+    truth = sb.label_image(scene, CAM) == 1
+    rid, iou = best_match(regions, truth)
+    assert iou >= 0.9
+    # no other region takes a noticeable part of the face
+    others = regions.labels[truth & (regions.labels != rid) & (regions.labels > 0)]
+    assert others.size < 0.01 * truth.sum()
+    assert len(regions) == 2  # the box and the floor
+    area = regions.area_m2[regions.index_of[rid]]
+    assert area == pytest.approx(0.26 * 0.18, rel=0.15)
+
+
+def test_boxes_with_a_3mm_gap_are_two_regions():
+    a = sb.BoxTop(-0.0665, 0.0, 0.13, 0.18, 0.4)
+    b = sb.BoxTop(0.0665, 0.0, 0.13, 0.18, 0.4)
+    scene = sb.Scene(boxes=[a, b])
+    _, regions = segment(scene)
+    truth = sb.label_image(scene, CAM)
+    ra, rb = face_ids(regions, truth, 1, 0.85), face_ids(regions, truth, 2, 0.85)
+    assert ra != rb
+    assert len(regions) == 3
+
+
+def test_touching_same_colour_boxes_split_at_a_rounded_edge_seam():
+    # 0 mm gap, same height and albedo: only the 4 mm deep groove of the rounded edges separates
+    a = sb.BoxTop(-0.065, 0.0, 0.13, 0.18, 0.4, edge_radius_m=0.004)
+    b = sb.BoxTop(0.065, 0.0, 0.13, 0.18, 0.4, edge_radius_m=0.004)
+    scene = sb.Scene(boxes=[a, b])
+    _, regions = segment(scene)
+    truth = sb.label_image(scene, CAM)
+    ra, rb = face_ids(regions, truth, 1, 0.85), face_ids(regions, truth, 2, 0.85)
+    assert ra != rb
+    areas = regions.area_m2[[regions.index_of[ra], regions.index_of[rb]]]
+    np.testing.assert_allclose(areas, 0.13 * 0.18, rtol=0.15)
+
+
+def test_cap_pattern_gives_one_region_per_cap():
+    discs = sb.pack(0.0, 0.0, 2, 3, 0.065, 0.014, 0.3)
+    scene = sb.Scene(discs=discs)
+    _, regions = segment(scene)
+    truth = sb.label_image(scene, CAM)
+    ids = {face_ids(regions, truth, k, 0.6) for k in range(1, 7)}
+    assert len(ids) == 6
+    assert len(regions) == 7  # six caps and the floor
+    cap_area = np.pi * 0.014 ** 2
+    footprint = 2.5 / 2000.0  # metres per pixel on the caps
+    for rid in ids:
+        # pixel area (the metric Regions.area_m2 also counts the tilted normals at the cap rim)
+        assert regions.pixel_count[regions.index_of[rid]] * footprint ** 2 == pytest.approx(cap_area, rel=0.25)
+
+
+def test_invalid_holes_neither_create_edges_nor_spread_nan():
+    scene = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.26, 0.18, 0.4)])
+    cap = sb.render(scene, CAM)
+    pts = cap.points.copy()
+    pts[120:136, 150:170] = np.nan  # a hole inside the box top
+    rng = np.random.default_rng(4)
+    pts[rng.integers(80, 170, 60), rng.integers(90, 230, 60)] = np.nan  # scattered dropouts
+    holed = Capture(intensity=cap.intensity, points=pts, camera=cap.camera)
+    regions = we.WatershedEdges().segment(holed)
+    for key in ("edge", "l", "c"):
+        arr = regions.debug[key]
+        assert arr.dtype == np.float32 and arr.shape == holed.shape
+        assert np.isfinite(arr).all(), key
+    assert (regions.labels[~holed.valid] == 0).all()
+    # no edge in a band around the hole
+    band = np.zeros(holed.shape, bool)
+    band[116:140, 146:174] = True
+    band[120:136, 150:170] = False
+    far = np.zeros(holed.shape, bool)  # same-size patch of the top, away from the hole
+    far[96:120, 100:128] = True
+    far &= holed.valid
+    c = regions.debug["c"]
+    assert c[band].mean() < c[far].mean() + 0.05
+    assert np.percentile(c[band], 95) < np.percentile(c[far], 95) + 0.1
+    assert np.percentile(regions.debug["edge"][band], 95) < we.WatershedEdges.Params().marker_edge_max
+    truth = sb.label_image(scene, CAM) == 1
+    rid, iou = best_match(regions, truth & holed.valid)
+    assert iou >= 0.9
+    assert len(regions) == 2
+
+
+def _band_curvature(cap: Capture, c: np.ndarray, box: sb.BoxTop, lo_m: float, hi_m: float) -> float:
+    """Mean curvature over the box-top pixels whose metric distance to the nearest box edge is in
+    [lo_m, hi_m], i.e. the same physical band whatever the resolution or distance."""
+    z = cap.points[..., 2]
+    x, y = cap.points[..., 0], cap.points[..., 1]
+    d = np.minimum(box.size_x / 2 - np.abs(x - box.x), box.size_y / 2 - np.abs(y - box.y))
+    on_top = z < z.max() - 0.05  # the box top, not the floor
+    sel = on_top & (d >= lo_m) & (d <= hi_m)
+    assert sel.sum() > 50
+    return float(c[sel].mean())
+
+
+@pytest.mark.parametrize("other", [
+    {"fx": 1000.0, "height": 2.8, "size": (160, 128)},   # half the resolution
+    {"fx": 2000.0, "height": 3.2, "size": (320, 256)},   # farther away
+])
+def test_curvature_is_metric(other):
+    # a 50 mm edge radius: a gentle, known curvature far enough from the step to the floor
+    box = sb.BoxTop(0.0, 0.0, 0.3, 0.24, 0.4, edge_radius_m=0.05)
+    base_cap, base = segment(sb.Scene(boxes=[box]), CAM, depth_noise_m=0.0, intensity_noise=0.0)
+    w, h = other["size"]
+    box2 = dataclasses.replace(box, height_m=box.height_m + other["height"] - 2.8)
+    cam2 = sb.camera(w, h, other["fx"])
+    cap2, reg2 = segment(sb.Scene(boxes=[box2], camera_height_m=other["height"]), cam2,
+                         depth_noise_m=0.0, intensity_noise=0.0)
+    for lo, hi in ((0.02, 0.03), (0.03, 0.04)):
+        c1 = _band_curvature(base_cap, base.debug["c"], box, lo, hi)
+        c2 = _band_curvature(cap2, reg2.debug["c"], box2, lo, hi)
+        assert c1 > 0.2  # the rounded edge is seen
+        assert c2 == pytest.approx(c1, abs=0.12), (lo, hi)
+    # flat interior: no curvature at either scale
+    interior1 = _band_curvature(base_cap, base.debug["c"], box, 0.07, 0.1)
+    interior2 = _band_curvature(cap2, reg2.debug["c"], box2, 0.07, 0.1)
+    assert interior1 < 0.05 and interior2 < 0.05
+
+
+def test_edge_value_is_eq1():
+    l = np.array([[0.2, 0.8]], np.float32)
+    c = np.array([[0.5, 0.25]], np.float32)
+    np.testing.assert_allclose(we.edge_value(l, c, 0.5), l * c, rtol=1e-6)
+    np.testing.assert_allclose(we.edge_value(l, c, 0.25), l ** 0.5 * c ** 1.5, rtol=1e-5)
+    np.testing.assert_allclose(we.edge_value(l, c, 0.0), c ** 2, rtol=1e-6)
+
+
+def test_luminance_step_of_the_contrast_reaches_one():
+    img = np.zeros((20, 40), np.float32)
+    img[:, 20:] = 0.15
+    l = we.luminance_gradient(img, 1.0, 0.15)
+    assert l.max() == pytest.approx(1.0, abs=0.02)
+    assert we.luminance_gradient(img * 0.5, 1.0, 0.15).max() == pytest.approx(0.5, abs=0.02)
+
+
+def test_params_are_validated():
+    with pytest.raises(ValidationError):
+        we.WatershedEdges.Params(alpha=1.5)
+    with pytest.raises(ValidationError):
+        we.WatershedEdges.Params(min_region_area_m2=-1)
+    with pytest.raises(ValidationError):
+        we.WatershedEdges.Params(typo_m=1.0)
