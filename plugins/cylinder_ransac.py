@@ -84,7 +84,7 @@ class CylinderRansac(Stage):
         """Smallest plausible radius (metres); hypotheses and fits below it are rejected."""
         max_radius_m: float = Field(default=1.0, gt=0.0)
         """Largest plausible radius (metres); a flat face fits only huge radii, so it fails here."""
-        iterations: int = Field(default=256, ge=1, le=10000)
+        iterations: int = Field(default=128, ge=1, le=10000)
         """Number of non-degenerate RANSAC hypotheses scored (two points with normals each)."""
         score_points: int = Field(default=1024, ge=16, le=100000)
         """Hypotheses are scored on a random subset of this many points (all when fewer)."""
