@@ -1,0 +1,360 @@
+"""Classifier ``area_circle``: box top, product top, noise or support, by metric area, circle
+evidence and height above the surroundings (seed paper, section 3.2.2).
+
+Units and frames: metres in the camera frame (x right, y down, z forward); areas are the
+regions' metric areas (``Regions.area_m2``, from the 3D points, not pixel counts); circle radii
+are metric and converted to pixels at each region's depth (``r_px = r_m * f / z``). Circles in
+``details["circle"]`` are (u, v, r_px) in full-image pixels.
+
+Rules, in order:
+
+1. ``support`` (never offered to the robot): things items stand on. A region is support when
+   (a) along its outer border (a metric ring just outside it, valid pixels only) more than
+   ``support_higher_frac`` of the ring is higher than the region's plane by ``support_step_m``:
+   an item top steps down to lower surfaces or meets coplanar neighbours on most of its border,
+   while the floor and deck boards are overlooked by the items standing on them; or (b) it is
+   roughly horizontal and within ``support_level_tol_m`` of a support level. Support levels are
+   the planes of the horizontal regions found by (a) in the lowest ``support_level_span_m`` of
+   the scene (floor and pallet deck), so a deck-board end sticking out from under a box, whose
+   own border is mostly floor, is caught by the level of the other boards, while a box top in a
+   well between taller boxes higher up never defines a level for its whole layer.
+2. ``box``: area at least ``box_min_area_m2``.
+3. ``product_top`` / ``noise``: smaller regions are searched for a circle. Region holes are
+   filled first (a paper-roll top is a ring, a can lid may be split into rim and panel), so the
+   outline is the outer circle; ``cv2.HoughCircles`` runs on the filled mask of the region's crop
+   with the metric radius range, and a least-squares (Kasa) fit of the outer contour is the
+   fallback. A circle is accepted only when the outline follows it (``circle_min_edge_support``
+   of its circumference within ``circle_edge_tol_m`` of the outline) and the region fills it
+   (``circle_min_coverage``), so an inscribed circle of an irregular film blob is rejected. The
+   product top keeps only its pixels inside the circle. Product tops with concentric circles
+   (a lid's rim and its recessed panel) are merged into the outer one.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from pydantic import Field, model_validator
+
+from framework.hookspecs import hookimpl
+from framework.stages import CLASSIFIER, Stage, StageParams
+from framework.types import Capture, Classification, Regions
+
+BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
+_N_SAMPLES = 72  # points sampled on a circle to measure outline support
+
+
+class AreaCircle(Stage):
+    """Metric area split into box tops and product-top candidates; circles confirm products;
+    a border-height rule and support levels reject the floor and pallet deck."""
+
+    kind = CLASSIFIER
+    name = "area_circle"
+
+    class Params(StageParams):
+        box_min_area_m2: float = Field(default=0.016, gt=0.0, le=10.0)
+        """Regions at least this large (metric area) are box tops; smaller ones product tops or noise."""
+        circle_min_radius_m: float = Field(default=0.008, gt=0.0, le=0.5)
+        """Smallest product-top radius searched (caps are ~14 mm)."""
+        circle_max_radius_m: float = Field(default=0.07, gt=0.0, le=0.5)
+        """Largest product-top radius searched (paper rolls ~55-65 mm)."""
+        circle_edge_tol_m: float = Field(default=0.003, gt=0.0, le=0.05)
+        """A circle point supports the circle when the region outline is this close."""
+        circle_min_edge_support: float = Field(default=0.6, gt=0.0, le=1.0)
+        """Fraction of the circumference that the region outline must follow."""
+        circle_min_coverage: float = Field(default=0.75, gt=0.0, le=1.0)
+        """Fraction of the circle's disc the (hole-filled) region must cover."""
+        concentric_tol_m: float = Field(default=0.006, ge=0.0, le=0.1)
+        """Product tops whose circle centres are closer than this, one inside the other, merge."""
+        support_ring_m: float = Field(default=0.015, gt=0.0, le=0.5)
+        """Width of the ring just outside a region that is compared with the region's plane."""
+        support_step_m: float = Field(default=0.02, gt=0.0, le=1.0)
+        """A ring pixel is higher than the region when this far above its plane (along its normal)."""
+        support_higher_frac: float = Field(default=0.6, gt=0.0, le=1.0)
+        """A region whose ring is higher than it on more than this fraction is support."""
+        support_min_ring_px: int = Field(default=12, ge=1, le=100000)
+        """Fewest valid ring pixels for the border rule to decide (else it abstains)."""
+        support_level_tol_m: float = Field(default=0.03, gt=0.0, le=1.0)
+        """Horizontal regions this close to a support level are support."""
+        support_level_span_m: float = Field(default=0.2, ge=0.0, le=5.0)
+        """Support levels are taken only this far above the lowest one (floor to pallet deck)."""
+        support_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
+        """Roughly horizontal: normal within this angle of the camera's viewing axis."""
+
+        @model_validator(mode="after")
+        def _radius_order(self) -> AreaCircle.Params:
+            if self.circle_min_radius_m >= self.circle_max_radius_m:
+                raise ValueError(f"circle_min_radius_m ({self.circle_min_radius_m}) must be smaller than "
+                                 f"circle_max_radius_m ({self.circle_max_radius_m})")
+            return self
+
+    def emitted_labels(self) -> frozenset[str]:
+        return frozenset({BOX, PRODUCT_TOP, NOISE, SUPPORT})
+
+    def classify(self, capture: Capture, regions: Regions) -> Classification:
+        p = self.params
+        n = len(regions)
+        cam = capture.camera
+        f = float(np.sqrt(cam.fx * cam.fy))
+        labels = [NOISE] * n
+        circles = np.full((n, 3), np.nan)
+        higher = border_higher_fraction(capture, regions, p.support_ring_m, p.support_step_m,
+                                        p.support_min_ring_px)
+        support = support_mask(regions, higher, p)
+        for i in range(n):
+            if support[i]:
+                labels[i] = SUPPORT
+            elif regions.area_m2[i] >= p.box_min_area_m2:
+                labels[i] = BOX
+            else:
+                z = float(regions.centroid[i, 2])
+                if not np.isfinite(z) or z <= 0:
+                    continue
+                rng = (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z)
+                circ = find_circle(regions, int(regions.ids[i]), rng, p.circle_edge_tol_m * f / z,
+                                   p.circle_min_edge_support, p.circle_min_coverage)
+                if circ is not None:
+                    labels[i] = PRODUCT_TOP
+                    circles[i] = circ
+        new_labels = refine_product_tops(regions, labels, circles, p.concentric_tol_m * f
+                                               / np.maximum(regions.centroid[:, 2], 1e-6))
+        refined = Regions.from_labels(new_labels, capture, debug=regions.debug)
+        pos = {int(r): i for i, r in enumerate(regions.ids)}
+        idx = np.array([pos[int(r)] for r in refined.ids], dtype=np.int64)
+        out_labels = tuple(labels[i] for i in idx)
+        details = {"circle": circles[idx] if idx.size else np.zeros((0, 3)),
+                   "area_m2": regions.area_m2[idx] if idx.size else np.zeros(0),
+                   "border_higher_frac": higher[idx] if idx.size else np.zeros(0)}
+        return Classification(regions=refined, labels=out_labels, details=details)
+
+
+def border_higher_fraction(capture: Capture, regions: Regions, ring_m: float, step_m: float,
+                           min_ring_px: int) -> np.ndarray:
+    """Per region, the fraction of a metric ring just outside it that is higher than its plane.
+
+    The region's plane passes through its centroid with its mean normal (towards the camera);
+    a valid ring pixel is higher when its signed distance along that normal exceeds ``step_m``.
+
+    Returns
+    -------
+    (N,) float64 in [0, 1]; NaN when the ring has fewer than ``min_ring_px`` valid pixels.
+    """
+    n = len(regions)
+    out = np.full(n, np.nan)
+    h, w = regions.labels.shape
+    fx, fy = capture.camera.fx, capture.camera.fy
+    f = float(np.sqrt(fx * fy))
+    for i in range(n):
+        rid = int(regions.ids[i])
+        cen, nrm = regions.centroid[i], regions.normal[i]
+        if not (np.isfinite(cen).all() and np.isfinite(nrm).all()) or cen[2] <= 0:
+            continue
+        r_px = max(1, int(round(ring_m * f / cen[2])))
+        u0, v0, u1, v1 = (int(x) for x in regions.bbox[i])
+        a0, b0 = max(0, u0 - r_px), max(0, v0 - r_px)
+        a1, b1 = min(w, u1 + r_px + 1), min(h, v1 + r_px + 1)
+        lab = regions.labels[b0:b1, a0:a1]
+        mask = (lab == rid).astype(np.uint8)
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_px + 1, 2 * r_px + 1))
+        ring = (cv2.dilate(mask, kernel) > 0) & (mask == 0) & capture.valid[b0:b1, a0:a1]
+        if int(ring.sum()) < min_ring_px:
+            continue
+        pts = capture.points[b0:b1, a0:a1][ring].astype(np.float64)
+        height = (pts - cen) @ nrm
+        out[i] = float(np.mean(height > step_m))
+    return out
+
+
+def support_mask(regions: Regions, higher: np.ndarray, p: AreaCircle.Params) -> np.ndarray:
+    """Which regions are support: border rule, then support levels (see module docstring).
+
+    Parameters
+    ----------
+    regions : the segmentation (N regions).
+    higher : (N,) fraction of each region's outer ring higher than it (NaN = undecided).
+
+    Returns
+    -------
+    (N,) bool.
+    """
+    by_border = np.nan_to_num(higher, nan=0.0) > p.support_higher_frac
+    cos_tilt = np.abs(regions.normal[:, 2]) if len(regions) else np.zeros(0)
+    horizontal = np.nan_to_num(cos_tilt) >= np.cos(np.radians(p.support_max_tilt_deg))
+    depth = regions.centroid[:, 2] if len(regions) else np.zeros(0)
+    seeds = by_border & horizontal & np.isfinite(depth)
+    out = by_border.copy()
+    if seeds.any():
+        lowest = float(depth[seeds].max())
+        levels = depth[seeds & (depth >= lowest - p.support_level_span_m)]
+        near = np.abs(depth[:, None] - levels[None, :]).min(axis=1) <= p.support_level_tol_m
+        out |= near & horizontal
+    return out
+
+
+def _filled_crop(regions: Regions, rid: int, pad: int) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Region ``rid``'s mask on a padded crop, and the same with its holes filled.
+
+    Returns
+    -------
+    mask, filled : (h, w) uint8 0/255; u0, v0 : crop origin in the image.
+    """
+    i = regions.index_of[rid]
+    hh, ww = regions.labels.shape
+    u0, v0, u1, v1 = (int(x) for x in regions.bbox[i])
+    a0, b0 = max(0, u0 - pad), max(0, v0 - pad)
+    a1, b1 = min(ww, u1 + pad + 1), min(hh, v1 + pad + 1)
+    mask = np.where(regions.labels[b0:b1, a0:a1] == rid, 255, 0).astype(np.uint8)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    filled = np.zeros_like(mask)
+    if contours:
+        cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
+    return mask, filled, a0, b0
+
+
+def fit_circle_lsq(xy: np.ndarray) -> tuple[float, float, float] | None:
+    """Algebraic (Kasa) least-squares circle through points.
+
+    Parameters
+    ----------
+    xy : (M, 2) float points (pixels).
+
+    Returns
+    -------
+    (cx, cy, r) or None when degenerate (fewer than 3 points, collinear).
+    """
+    if xy.shape[0] < 3:
+        return None
+    x, y = xy[:, 0].astype(np.float64), xy[:, 1].astype(np.float64)
+    a = np.stack([x, y, np.ones_like(x)], axis=1)
+    sol, *_ = np.linalg.lstsq(a, x * x + y * y, rcond=None)
+    cx, cy = sol[0] / 2.0, sol[1] / 2.0
+    r2 = sol[2] + cx * cx + cy * cy
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return float(cx), float(cy), float(np.sqrt(r2))
+
+
+def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[float, float, float],
+                    tol_px: float) -> tuple[float, float]:
+    """How well a circle explains a region: outline support and disc coverage.
+
+    Parameters
+    ----------
+    filled : (h, w) uint8 0/255 hole-filled region mask.
+    outline_dist : (h, w) float32 distance (px) to the nearest outline pixel.
+    circle : (cx, cy, r) in crop pixels.
+    tol_px : outline distance counted as support.
+
+    Returns
+    -------
+    (edge_support, coverage), both in [0, 1]: fraction of the circumference within ``tol_px``
+    of the outline (points outside the crop count as unsupported) and fraction of the disc's
+    pixels inside the region.
+    """
+    cx, cy, r = circle
+    h, w = filled.shape
+    t = np.linspace(0.0, 2.0 * np.pi, _N_SAMPLES, endpoint=False)
+    xs, ys = np.rint(cx + r * np.cos(t)).astype(int), np.rint(cy + r * np.sin(t)).astype(int)
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    support = np.zeros(_N_SAMPLES, bool)
+    support[inside] = outline_dist[ys[inside], xs[inside]] <= tol_px
+    disc = np.zeros_like(filled)
+    cv2.circle(disc, (int(round(cx)), int(round(cy))), max(1, int(round(r))), 255, thickness=-1)
+    n_disc = int(np.count_nonzero(disc))
+    coverage = float(np.count_nonzero(disc & filled)) / n_disc if n_disc else 0.0
+    return float(support.mean()), coverage
+
+
+def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_px: float,
+                min_edge_support: float, min_coverage: float) -> tuple[float, float, float] | None:
+    """The circle outlining region ``rid`` (Hough on the hole-filled mask, LSQ fallback).
+
+    Parameters
+    ----------
+    radius_px : (min, max) radius in pixels at the region's depth.
+    tol_px : outline tolerance in pixels.
+
+    Returns
+    -------
+    (u, v, r_px) in image pixels, or None.
+    """
+    rmin, rmax = radius_px
+    pad = max(3, int(np.ceil(tol_px)) + 2)
+    _, filled, a0, b0 = _filled_crop(regions, rid, pad)
+    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    outline = max(contours, key=len).reshape(-1, 2)
+    edge_img = np.full(filled.shape, 255, np.uint8)
+    edge_img[outline[:, 1], outline[:, 0]] = 0
+    outline_dist = cv2.distanceTransform(edge_img, cv2.DIST_L2, 3)
+    candidates: list[tuple[float, float, float]] = []
+    if max(filled.shape) >= 2 * rmin:
+        blurred = cv2.GaussianBlur(filled, (5, 5), 1.0)
+        min_r, max_r = max(1, int(np.floor(rmin))), max(2, int(np.ceil(rmax)))
+        votes = max(6, int(0.25 * 2.0 * np.pi * max(rmin, 2.0)))
+        found = cv2.HoughCircles(blurred, cv2.HOUGH_GRADIENT, dp=1, minDist=max(2.0, rmin),
+                                 param1=100, param2=votes, minRadius=min_r, maxRadius=max_r)
+        if found is not None:
+            candidates.extend(tuple(float(x) for x in c) for c in np.asarray(found).reshape(-1, 3)[:5])
+    lsq = fit_circle_lsq(outline.astype(np.float64))
+    if lsq is not None:
+        candidates.append(lsq)
+    for cx, cy, r in candidates:
+        if not rmin <= r <= rmax:
+            continue
+        support, coverage = circle_evidence(filled, outline_dist, (cx, cy, r), tol_px)
+        if support >= min_edge_support and coverage >= min_coverage:
+            return cx + a0, cy + b0, r
+    return None
+
+
+def refine_product_tops(regions: Regions, labels: list[str], circles: np.ndarray,
+                        concentric_px: np.ndarray) -> np.ndarray:
+    """Keep only the in-circle pixels of product tops; merge concentric product tops.
+
+    A merged inner region's pixels inside the outer circle take the outer region's id; regions
+    left without pixels disappear when the label image is turned into regions again.
+
+    Parameters
+    ----------
+    regions : N regions.
+    labels : N labels.
+    circles : (N, 3) u, v, r_px (NaN where none).
+    concentric_px : (N,) centre distance (px) under which two circles are concentric.
+
+    Returns
+    -------
+    (H, W) int32 label image.
+    """
+    new = regions.labels.copy()
+    h, w = new.shape
+    prod = np.array([lab == PRODUCT_TOP for lab in labels], bool)
+    order = np.nonzero(prod)[0]
+    # inner circles into outer ones: larger radius first
+    order = order[np.argsort(-circles[order, 2], kind="stable")]
+    owner = {int(i): int(i) for i in order}
+    for a_pos, a in enumerate(order):
+        if owner[int(a)] != a:
+            continue
+        for b in order[a_pos + 1:]:
+            if owner[int(b)] != b:
+                continue
+            d = float(np.hypot(*(circles[a, :2] - circles[b, :2])))
+            if d <= concentric_px[a] and d + circles[b, 2] <= circles[a, 2] + concentric_px[a]:
+                owner[int(b)] = int(a)
+    for b, a in owner.items():
+        pix = regions.pixels(int(regions.ids[b]))
+        vv, uu = np.divmod(pix, w)
+        cu, cv_, r = circles[a]
+        inside = (uu - cu) ** 2 + (vv - cv_) ** 2 <= (r + 0.5) ** 2
+        flat = new.reshape(-1)
+        flat[pix[~inside]] = 0
+        if a != b:
+            flat[pix[inside]] = int(regions.ids[a])
+    return new
+
+
+@hookimpl
+def depal_register_stages(registry) -> None:
+    registry.add(AreaCircle)

@@ -1,0 +1,161 @@
+"""The ``area_circle`` classifier: box / product_top / noise / support on a small pallet-like
+scene (floor, deck boards, two boxes, a 2x3 cap pack, a paper-roll ring, film blobs), circle
+refinement and merging, and its params."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scene_builder as sb
+from pydantic import ValidationError
+
+from framework.types import Capture, Regions
+from plugins.area_circle import AreaCircle, fit_circle_lsq
+from plugins.watershed_edges import WatershedEdges
+
+CAM = sb.camera(560, 440, 2000.0)  # 1.4 mm/px at 2.8 m; 0.78 x 0.62 m of floor
+
+BOARDS = [sb.BoxTop(-0.25, 0.0, 0.1, 0.6, 0.144, albedo=0.45),
+          sb.BoxTop(0.05, 0.0, 0.1, 0.6, 0.144, albedo=0.45)]
+BOXES = [sb.BoxTop(-0.1, -0.12, 0.4, 0.2, 0.45, stripes=True),
+         sb.BoxTop(-0.1, 0.12, 0.4, 0.2, 0.40)]
+FILM = [sb.BoxTop(0.2, -0.06, 0.03, 0.012, 0.3, albedo=0.9, yaw_deg=30),
+        sb.BoxTop(0.32, -0.05, 0.02, 0.05, 0.28, albedo=0.9)]
+CAPS = sb.pack(0.25, 0.1, 2, 3, 0.065, 0.014, 0.33)
+ROLL = sb.Disc(0.25, -0.17, 0.055, 0.25, albedo=0.8, inner_radius_m=0.02)
+
+
+@pytest.fixture(scope="module")
+def pallet():
+    scene = sb.Scene(boxes=BOARDS + BOXES + FILM, discs=CAPS + [ROLL])
+    cap = sb.render(scene, CAM)
+    regions = WatershedEdges().segment(cap)
+    return scene, cap, regions, AreaCircle().classify(cap, regions)
+
+
+def _labels_by_truth(scene, cls):
+    """For each true face (label_image id), the classifier labels of the regions it mostly holds."""
+    truth = sb.label_image(scene, CAM)
+    reg = cls.regions
+    out = {}
+    for k in range(0, int(truth.max()) + 1):
+        ids, counts = np.unique(reg.labels[(truth == k) & (reg.labels > 0)], return_counts=True)
+        total = int((truth == k).sum())
+        out[k] = {cls.labels[reg.index_of[int(r)]] for r, n in zip(ids, counts, strict=True) if n > 0.2 * total
+                  or n > 0.5 * reg.pixel_count[reg.index_of[int(r)]]}
+    return truth, out
+
+
+def test_emitted_labels_are_exact():
+    assert AreaCircle().emitted_labels() == frozenset({"box", "product_top", "noise", "support"})
+
+
+def test_labels_on_a_pallet_scene(pallet):
+    scene, cap, regions, cls = pallet
+    truth, by_face = _labels_by_truth(scene, cls)
+    assert len(cls.labels) == len(cls.regions)
+    nb = len(scene.boxes)
+    assert by_face[0] == {"support"}                      # the floor, in several pieces
+    assert by_face[1] == {"support"} and by_face[2] == {"support"}   # deck boards
+    assert by_face[3] == {"box"} and by_face[4] == {"box"}
+    assert by_face[5] <= {"noise"} and by_face[6] <= {"noise"}       # film blobs without circles
+    for k in range(nb + 1, nb + 7):
+        assert by_face[k] == {"product_top"}, k
+    assert by_face[nb + 7] == {"product_top"}            # the paper-roll ring
+    counts = {lab: cls.labels.count(lab) for lab in set(cls.labels)}
+    assert counts["box"] == 2
+    assert counts["product_top"] == 7
+    # nothing at floor or deck level is ever offered as an item
+    z = cls.regions.centroid[:, 2]
+    offered = np.array([lab in ("box", "product_top") for lab in cls.labels])
+    assert (z[offered] < 2.8 - 0.144 - 0.05).all()
+    # boxes: IoU with the true faces
+    for k in (3, 4):
+        rid = np.bincount(cls.regions.labels[truth == k]).argmax()
+        mask = cls.regions.labels == rid
+        iou = (mask & (truth == k)).sum() / (mask | (truth == k)).sum()
+        assert iou > 0.9
+
+
+def test_circles_match_the_true_discs(pallet):
+    scene, cap, regions, cls = pallet
+    circ = cls.details["circle"]
+    assert circ.shape == (len(cls.regions), 3)
+    assert cls.details["area_m2"].shape == (len(cls.regions),)
+    is_prod = np.array([lab == "product_top" for lab in cls.labels])
+    assert np.isnan(circ[~is_prod]).all() and np.isfinite(circ[is_prod]).all()
+    for d in CAPS + [ROLL]:
+        z = 2.8 - d.height_m
+        u, v = CAM.fx * d.x / z + CAM.cx, CAM.fy * d.y / z + CAM.cy
+        dist = np.hypot(circ[is_prod, 0] - u, circ[is_prod, 1] - v)
+        j = int(np.argmin(dist))
+        assert dist[j] < 2.0
+        assert circ[is_prod][j, 2] == pytest.approx(d.radius_m * CAM.fx / z, abs=3.0)
+
+
+def test_refined_product_tops_lie_within_their_circle(pallet):
+    _, _, _, cls = pallet
+    reg = cls.regions
+    w = reg.labels.shape[1]
+    for i, lab in enumerate(cls.labels):
+        if lab != "product_top":
+            continue
+        v, u = np.divmod(reg.pixels(int(reg.ids[i])), w)
+        cu, cv, r = cls.details["circle"][i]
+        assert (np.hypot(u - cu, v - cv) <= r + 0.5).all()
+
+
+def _disc_capture(h=120, w=120, z=2.5):
+    depth = np.full((h, w), 2.8, np.float32)
+    cam = sb.camera(w, h, 2000.0)
+    return depth, cam
+
+
+def test_a_cap_with_a_leaked_tail_is_trimmed_to_its_circle():
+    depth, cam = _disc_capture()
+    vv, uu = np.mgrid[0:120, 0:120]
+    disc = (uu - 60) ** 2 + (vv - 60) ** 2 <= 11 ** 2
+    tail = (uu >= 60) & (uu < 95) & (np.abs(vv - 60) <= 3)  # film stuck to the cap
+    region = disc | tail
+    depth[region] = 2.5
+    cap = Capture(intensity=np.full(depth.shape, 0.5, np.float32), points=cam.unproject_depth(depth), camera=cam)
+    labels = np.where(region, 1, 2).astype(np.int32)
+    cls = AreaCircle().classify(cap, Regions.from_labels(labels, cap))
+    i = cls.regions.index_of[1]
+    assert cls.labels[i] == "product_top"
+    u, v, r = cls.details["circle"][i]
+    assert (u, v) == pytest.approx((60, 60), abs=1.0) and r == pytest.approx(11, abs=1.5)
+    kept = cls.regions.labels == 1
+    assert not (kept & tail & ~disc).any()
+    assert (kept & disc).sum() >= 0.95 * disc.sum()
+
+
+def test_concentric_rim_and_panel_merge_into_one_product_top():
+    depth, cam = _disc_capture()
+    vv, uu = np.mgrid[0:120, 0:120]
+    rr = np.hypot(uu - 60, vv - 60)
+    rim, panel = (rr <= 24) & (rr > 18), rr <= 16  # a can lid: rim ring, recessed panel
+    depth[rim], depth[panel] = 2.5, 2.504
+    cap = Capture(intensity=np.full(depth.shape, 0.5, np.float32), points=cam.unproject_depth(depth), camera=cam)
+    labels = np.select([rim, panel], [1, 2], 3).astype(np.int32)
+    cls = AreaCircle().classify(cap, Regions.from_labels(labels, cap))
+    prods = [int(r) for r, lab in zip(cls.regions.ids, cls.labels, strict=True) if lab == "product_top"]
+    assert prods == [1]
+    assert (cls.regions.labels[panel] == 1).all()
+    assert cls.details["circle"][cls.regions.index_of[1], 2] == pytest.approx(24, abs=1.5)
+
+
+def test_lsq_circle_fit():
+    t = np.linspace(0, 2 * np.pi, 50, endpoint=False)
+    pts = np.stack([10 + 7 * np.cos(t), -3 + 7 * np.sin(t)], 1)
+    np.testing.assert_allclose(fit_circle_lsq(pts), (10, -3, 7), atol=1e-9)
+    assert fit_circle_lsq(pts[:2]) is None
+
+
+def test_params_are_validated():
+    with pytest.raises(ValidationError, match="circle_min_radius_m"):
+        AreaCircle.Params(circle_min_radius_m=0.08, circle_max_radius_m=0.07)
+    with pytest.raises(ValidationError):
+        AreaCircle.Params(box_min_area_m2=0.0)
+    with pytest.raises(ValidationError):
+        AreaCircle.Params(support_higher_frac=1.5)
