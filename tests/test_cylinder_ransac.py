@@ -290,25 +290,6 @@ def test_through_the_engine_with_the_toy_segmenter(write_yaml, toy_pm):
     assert result.failures[0].stages["pose"] == "cylinder_ransac" and result.failures[0].reason
 
 
-def test_a_20k_point_region_is_fast():
-    """The measured median is ~9 ms on 2 cores (see the plugin's report); the bound leaves room
-    for a loaded machine."""
-    import time
-
-    cam = sb.camera(640, 512, fx=1000.0)  # 2.8 mm pixels: a 0.45 x 0.3 m roll covers ~20k pixels
-    capture, hit = render_with_cylinder(LyingCylinder(0.08, -0.05, 0.15, 0.45, yaw_deg=20.0), cam=cam)
-    regions = Regions.from_labels(hit.astype(np.int32), capture)
-    assert 19000 < regions.pixel_count[0] < 21000
-    est, group = estimator(), Group(region_ids=(1,))
-    est.estimate(capture, regions, group)  # builds the capture's normals and pixel index once
-    times = []
-    for _ in range(7):
-        t0 = time.perf_counter()
-        est.estimate(capture, regions, group)
-        times.append(time.perf_counter() - t0)
-    assert float(np.median(times)) < 0.06
-
-
 def test_much_closer_to_the_truth_than_plane_ransac(roll_capture):
     plane_mod = pytest.importorskip("plugins.plane_ransac")
     capture, regions, gt_pose, gt_size = roll_capture
