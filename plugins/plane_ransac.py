@@ -8,8 +8,9 @@ a non-negative camera-x component), proper rotation.
 Steps:
 
 1. The group's pixels' points; a RANSAC plane (Open3D tensor ``segment_plane``, seeded with
-   ``o3d.utility.random.seed(seed)`` before each call) on an evenly strided subsample of at most
-   ``ransac_max_points``, then inliers over all points and one least-squares refit.
+   ``o3d.utility.random.seed(seed)`` before each call, all iterations run so the result is
+   reproducible) on an evenly strided subsample of at most ``ransac_max_points``, two
+   least-squares refits on a larger subsample, then inliers over all points.
 2. **Box** (no ``spacing_m`` in the group's info): the inlier pixels as an image mask, opened
    by a ``border_trim_m`` square (thin spurs of flying pixels go), and only the largest
    8-connected part kept (stray coplanar pixels go). Its outer contour is projected into the
@@ -41,50 +42,54 @@ o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
 
 
 # -- numeric helpers ---------------------------------------------------------------------------
-def fit_plane(points: np.ndarray, threshold_m: float, iterations: int, probability: float,
-              max_points: int, seed: int) -> tuple[np.ndarray, float, np.ndarray, np.ndarray] | None:
-    """Seeded RANSAC plane (Open3D tensor API) plus one least-squares refit on its inliers.
+def fit_plane(points: np.ndarray, threshold_m: float, iterations: int, ransac_points: int,
+              refit_points: int, seed: int, refits: int = 2) -> tuple[np.ndarray, float, np.ndarray, np.ndarray] | None:
+    """Seeded RANSAC plane (Open3D tensor API) plus least-squares refits on its inliers.
 
-    RANSAC and the refit use an evenly strided subsample of at most ``max_points`` points (one
-    numpy -> Open3D conversion); the full set is only classified once against the result.
+    RANSAC runs on an evenly strided subsample of at most ``ransac_points`` (one numpy ->
+    Open3D conversion) with ``probability=1`` (all iterations): Open3D's early stop is not
+    reproducible under a fixed seed, a full run is. The refits use a strided subsample of at
+    most ``refit_points``; the full set is only classified once against the result.
 
     Parameters
     ----------
     points : (N, 3) float32, metres, all finite.
     threshold_m : inlier distance, metres.
-    iterations : RANSAC iterations (Open3D stops earlier once ``probability`` is reached).
-    probability : RANSAC confidence.
-    max_points : size bound of the subsample.
+    iterations : RANSAC iterations.
+    ransac_points, refit_points : subsample size bounds.
     seed : seeds Open3D's generator right before the call.
+    refits : least-squares refit rounds (inliers recomputed each round).
 
     Returns
     -------
     ``(normal (3,), offset, inliers (N,) bool, centre (3,))`` with ``normal . x + offset = 0``,
     the normal towards the camera (``normal . centre < 0``) and ``centre`` the mean of the
-    subsample's inliers; or None when no plane is found.
+    refit inliers; or None when no plane is found.
     """
     n = len(points)
-    step = max(1, -(-n // max_points))
-    sub = np.ascontiguousarray(points[::step], dtype=np.float32)
+    sub = np.ascontiguousarray(points[::max(1, -(-n // ransac_points))], dtype=np.float32)
     o3d.utility.random.seed(int(seed))
     cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor.from_numpy(sub))
     model, _ = cloud.segment_plane(distance_threshold=float(threshold_m), ransac_n=3,
-                                   num_iterations=int(iterations), probability=float(probability))
+                                   num_iterations=int(iterations), probability=1.0)
     m = model.numpy().astype(np.float64)
     norm = np.linalg.norm(m[:3]) if m.shape == (4,) else 0.0
     if not np.isfinite(m).all() or norm < 1e-12:
         return None
-    sub64 = sub.astype(np.float64)
-    near = np.abs(sub64 @ (m[:3] / norm) + m[3] / norm) <= threshold_m
-    if near.sum() < 3:
-        return None
-    mu = sub64[near].mean(axis=0)
-    q = sub64[near] - mu
-    _, v = np.linalg.eigh(q.T @ q)
-    normal = v[:, 0]
+    normal, offset = m[:3] / norm, m[3] / norm
+    ref = points[::max(1, -(-n // refit_points))].astype(np.float64)
+    mu = ref.mean(axis=0)
+    for _ in range(max(1, refits)):
+        near = np.abs(ref @ normal + offset) <= threshold_m
+        if near.sum() < 3:
+            return None
+        mu = ref[near].mean(axis=0)
+        q = ref[near] - mu
+        _, v = np.linalg.eigh(q.T @ q)
+        normal = v[:, 0]
+        offset = float(-normal @ mu)
     if normal @ mu > 0:
-        normal = -normal
-    offset = float(-normal @ mu)
+        normal, offset = -normal, -offset
     mask = np.abs(points @ normal.astype(np.float32) + np.float32(offset)) <= threshold_m
     return normal, offset, mask, mu
 
@@ -233,12 +238,13 @@ class PlaneRansac(Stage):
     class Params(StageParams):
         distance_threshold_m: float = Field(default=0.005, gt=0.0, le=0.1)
         """A point is a plane inlier within this distance of the plane."""
-        ransac_iterations: int = Field(default=200, ge=1, le=100000)
-        """Maximum RANSAC iterations (Open3D stops earlier at ``ransac_probability``)."""
-        ransac_probability: float = Field(default=0.9999, gt=0.0, le=1.0)
-        """RANSAC confidence of having drawn an all-inlier sample."""
-        ransac_max_points: int = Field(default=3000, ge=3)
+        ransac_iterations: int = Field(default=50, ge=1, le=100000)
+        """RANSAC iterations, all of them run (50 miss every all-inlier triple with probability
+        (1 - 0.5^3)^50 = 1e-3 when half the points are inliers)."""
+        ransac_max_points: int = Field(default=500, ge=3)
         """RANSAC runs on an evenly strided subsample of at most this many points."""
+        refit_max_points: int = Field(default=5000, ge=3)
+        """The least-squares refits use an evenly strided subsample of at most this many points."""
         min_points: int = Field(default=20, ge=3)
         """Groups with fewer measured pixels fail ("too few points")."""
         min_inlier_ratio: float = Field(default=0.3, ge=0.0, le=1.0)
@@ -261,8 +267,8 @@ class PlaneRansac(Stage):
             return PoseFailure(f"too few points: {idx.size} < min_points {p.min_points}", region_ids=ids)
         flat = capture.points.reshape(-1, 3)
         pts = np.take(flat, idx, axis=0)
-        fit = fit_plane(pts, p.distance_threshold_m, p.ransac_iterations, p.ransac_probability,
-                        p.ransac_max_points, self.seed)
+        fit = fit_plane(pts, p.distance_threshold_m, p.ransac_iterations, p.ransac_max_points,
+                        p.refit_max_points, self.seed)
         if fit is None:
             return PoseFailure("no plane found", region_ids=ids)
         normal, offset, inl, origin = fit

@@ -208,3 +208,31 @@ def test_helpers_and_params():
     assert edge_inset_m(np.array([np.cos(0.3), np.sin(0.3), 0.0]), 0.4, 0.3, 0.002, 0.5) == (0.0, 0.0)
     with pytest.raises(ValidationError, match="distance_threshold_m"):
         PlaneRansac.Params(distance_threshold_m=-0.001)
+
+
+@pytest.mark.slow
+def test_speed_per_box_at_sensor_resolution(request):
+    """Median time per box item at 1280x1024 (~73 k points each): opt in with ``-m slow -s``."""
+    if "slow" not in (request.config.getoption("markexpr") or ""):
+        pytest.skip("benchmark: opt in with -m slow")
+    import time
+
+    cam = sb.camera(1280, 1024, fx=2030.0)
+    rng = np.random.default_rng(1)
+    boxes = [sb.BoxTop(-0.6 + 0.42 * i, -0.45 + 0.33 * j, 0.38, 0.30, 0.3 + 0.05 * rng.random(),
+                       yaw_deg=float(rng.uniform(-20, 20))) for i in range(4) for j in range(4)]
+    scene = sb.Scene(boxes=boxes)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    regions.pixels(1)  # the per-capture pixel index is shared by all stages: not per item
+    est = PlaneRansac()
+    times = []
+    for _ in range(5):
+        for rid in regions.ids:
+            t0 = time.perf_counter()
+            item = est.estimate(cap, regions, Group((int(rid),)))
+            times.append((time.perf_counter() - t0) * 1000.0)
+            assert isinstance(item, Item)
+    median = float(np.median(times))
+    print(f"plane_ransac: median {median:.2f} ms per box over {len(times)} calls")
+    assert median < 6.0  # target 3 ms; loose bound for loaded machines
