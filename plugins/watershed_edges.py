@@ -41,7 +41,6 @@ import cv2
 import numpy as np
 from pydantic import Field
 
-from framework.geometry import masked_box_filter
 from framework.hookspecs import hookimpl
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
@@ -191,10 +190,18 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray
     -------
     (H, W) float32 metres; 0 wherever a needed value is invalid.
     """
-    ps = masked_box_filter(points, valid, smooth_px) if smooth_px > 1 else points
-    pl = masked_box_filter(points, valid, window_px)
-    d = ps - pl
-    dev = np.abs(d[..., 0] * normals[..., 0] + d[..., 1] * normals[..., 1] + d[..., 2] * normals[..., 2])
+    weight = valid.astype(np.float32)
+    filled = np.where(valid[..., None], points, np.float32(0)).astype(np.float32)
+
+    def mean(k: int) -> np.ndarray:  # masked_box_filter sharing the filled map and weights
+        num = cv2.boxFilter(filled, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        den = cv2.boxFilter(weight, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        return num * (1.0 / np.maximum(den, np.float32(0.5)))[..., None]
+
+    d = (mean(smooth_px) if smooth_px > 1 else filled) - mean(window_px)
+    nrm = np.nan_to_num(normals)
+    dev = np.abs(d[..., 0] * nrm[..., 0] + d[..., 1] * nrm[..., 1] + d[..., 2] * nrm[..., 2])
+    dev[~np.isfinite(normals[..., 0])] = 0.0
     return np.where(valid & np.isfinite(dev), dev, 0.0).astype(np.float32)
 
 
