@@ -12,9 +12,10 @@ Steps:
    reproducible) on an evenly strided subsample of at most ``ransac_max_points``, two
    least-squares refits on a larger subsample, then inliers over all points.
 2. **Box** (no ``spacing_m`` in the group's info): the inlier pixels as an image mask, opened
-   by a ``border_trim_m`` square (thin spurs of flying pixels go), and only the largest
-   8-connected part kept (stray coplanar pixels go). Its outer contour is projected into the
-   plane and ``cv2.minAreaRect`` gives centre, axes and size; a side along the pixel grid is
+   by a ``border_trim_m`` square (thin spurs of flying pixels go), and only its large
+   8-connected parts kept (stray coplanar pixels go; a face split by dropouts stays whole).
+   Their outer contours are projected into the plane and ``cv2.minAreaRect`` gives centre,
+   axes and size; a side along the pixel grid is
    pushed out by ``edge_expand_px`` pixels, because its contour pixel centres lie on average
    half a pixel inside the true edge (see :func:`edge_inset_m`).
 3. **Pack** (``spacing_m`` in info, from ``surface_graph``): the product centres are projected
@@ -189,13 +190,17 @@ def edge_inset_m(axis: np.ndarray, size_x_m: float, size_y_m: float, pitch_m: fl
     return (expand_px * pitch_m * max(0.0, 1.0 - run_y), expand_px * pitch_m * max(0.0, 1.0 - run_x))
 
 
-def largest_part(mask: np.ndarray, trim_px: int) -> np.ndarray:
-    """Open a binary mask by a ``2 trim_px + 1`` square, keep the largest 8-connected part.
+def main_parts(mask: np.ndarray, trim_px: int, keep_fraction: float) -> np.ndarray:
+    """Open a binary mask by a ``2 trim_px + 1`` square, keep its large 8-connected parts.
+
+    The largest part is kept, and every part at least ``keep_fraction`` of its size (a face
+    split by a line of dropouts); smaller parts (stray pixels) are removed.
 
     Parameters
     ----------
     mask : (h, w) uint8 {0, 1}, with at least ``trim_px + 1`` empty pixels of border.
     trim_px : opening radius in pixels (0: no opening).
+    keep_fraction : in (0, 1]; 1 keeps only the largest part.
 
     Returns
     -------
@@ -209,8 +214,11 @@ def largest_part(mask: np.ndarray, trim_px: int) -> np.ndarray:
         return np.zeros(mask.shape, dtype=bool)
     if n == 2:
         return lab == 1
-    best = 1 + int(np.argmax(np.bincount(lab.ravel(), minlength=n)[1:]))
-    return lab == best
+    sizes = np.bincount(lab.ravel(), minlength=n)
+    sizes[0] = 0
+    keep = sizes >= keep_fraction * sizes.max()
+    keep[0] = False
+    return keep[lab]
 
 
 def plane_pixel_area_m2(points: np.ndarray, normal: np.ndarray, fx: float, fy: float) -> np.ndarray:
@@ -251,6 +259,9 @@ class PlaneRansac(Stage):
         """The plane must explain at least this fraction of the group's points."""
         border_trim_m: float = Field(default=0.003, ge=0.0, le=0.1)
         """Box: the inlier mask is opened by a square of this half-size, removing thinner spurs."""
+        keep_part_fraction: float = Field(default=0.25, gt=0.0, le=1.0)
+        """Box: besides the largest inlier part, parts at least this fraction of its size are kept
+        (a face split by a line of dropouts); smaller ones are strays."""
         edge_expand_px: float = Field(default=0.5, ge=0.0, le=5.0)
         """Box: a rectangle side along the pixel grid is pushed out by this many pixel footprints."""
         min_side_m: float = Field(default=0.01, gt=0.0)
@@ -295,13 +306,13 @@ class PlaneRansac(Stage):
         u0, v0 = int(u.min()) - pad, int(v.min()) - pad
         mask = np.zeros((int(v.max()) - v0 + 1 + pad, int(u.max()) - u0 + 1 + pad), dtype=np.uint8)
         mask[v - v0, u - u0] = 1
-        part = largest_part(mask, trim)
+        part = main_parts(mask, trim, p.keep_part_fraction)
         kept = int(part.sum())
         if kept < p.min_points:
             return PoseFailure(f"too few points after border trimming: {kept} < min_points {p.min_points}",
                                region_ids=ids)
         contours, _ = cv2.findContours(part.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        cont = max(contours, key=len).reshape(-1, 2)
+        cont = np.concatenate([c.reshape(-1, 2) for c in contours])
         flat = capture.points.reshape(-1, 3)
         rim = flat[(cont[:, 1] + v0) * w + cont[:, 0] + u0].astype(np.float64) - origin
         centre, axis, (sx, sy) = min_area_rect(np.stack([rim @ e1, rim @ e2], axis=1))

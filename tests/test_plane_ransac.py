@@ -129,6 +129,23 @@ def test_tilted_plane_with_planted_outliers():
     assert raw.size[0] - 0.42 > 0.01 or raw.size[1] - 0.28 > 0.01
 
 
+def test_face_split_by_a_dropout_line_stays_whole():
+    box = sb.BoxTop(0.02, 0.0, 0.40, 0.30, 0.40, yaw_deg=15.0)
+    scene = sb.Scene(boxes=[box])
+    cap = sb.render(scene, CAM)
+    labels = sb.label_image(scene, CAM)
+    pts = cap.points.copy()
+    vs, us = np.nonzero(labels == 1)
+    cut = int(np.percentile(us, 35))
+    pts[:, cut:cut + 2] = np.nan  # a 2-pixel column without measurements splits the face 35/65
+    cap = with_points(cap, pts)
+    regions = Regions.from_labels(labels, cap)
+    gt = sb.box_gt("b", box, scene.camera_height_m)
+    assert_pose(PlaneRansac().estimate(cap, regions, Group((1,))), gt.pose, gt.size, size_m=0.002)
+    only_largest = PlaneRansac(PlaneRansac.Params(keep_part_fraction=1.0)).estimate(cap, regions, Group((1,)))
+    assert only_largest.size[0] < 0.36
+
+
 def test_pack_rectangle_from_product_centres():
     s, rows, cols = 0.08, 3, 4
     discs = sb.pack(-0.02, 0.03, rows, cols, s, 0.015, 0.30, yaw_deg=20.0)
