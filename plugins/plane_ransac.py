@@ -297,7 +297,7 @@ class PlaneRansac(Stage):
              normal: np.ndarray, origin: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> Item | PoseFailure:
         p = self.params
         cam = capture.camera
-        h, w = capture.shape
+        _, w = capture.shape
         f = 0.5 * (cam.fx + cam.fy)
         pitch = float(origin[2]) / f  # metres per pixel on the plane (view-aligned approximation)
         trim = int(round(p.border_trim_m / pitch)) if pitch > 0 else 0
