@@ -7,6 +7,13 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+_ONES = np.ones((1, 3), dtype=np.float32)
+
+
+def channel_sum(a: np.ndarray) -> np.ndarray:
+    """(H, W) sum of the 3 channels of an (H, W, 3) float32 array (NaN and inf propagate)."""
+    return cv2.transform(np.ascontiguousarray(a, dtype=np.float32), _ONES)
+
 
 def valid_mask(points: np.ndarray) -> np.ndarray:
     """Pixels with a finite measurement in front of the camera.
@@ -19,7 +26,8 @@ def valid_mask(points: np.ndarray) -> np.ndarray:
     -------
     (H, W) bool.
     """
-    return np.isfinite(points).all(axis=2) & (points[..., 2] > 0)
+    with np.errstate(invalid="ignore"):
+        return np.isfinite(channel_sum(points)) & (points[..., 2] > 0)
 
 
 def masked_box_filter(values: np.ndarray, valid: np.ndarray, ksize: int) -> np.ndarray:
@@ -62,36 +70,53 @@ def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5) -
     (H, W, 3) float32; NaN at invalid pixels.
     """
     smooth = masked_box_filter(points, valid, ksize)
-    filled = np.nan_to_num(smooth, nan=0.0)
+    known = np.isfinite(smooth[..., 2])
+    filled = np.where(known[..., None], smooth, 0).astype(np.float32)
     du = cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3)
     dv = cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3)
-    n = np.cross(du, dv)
-    norm = np.linalg.norm(n, axis=2, keepdims=True)
+    ux, uy, uz = du[..., 0], du[..., 1], du[..., 2]
+    vx, vy, vz = dv[..., 0], dv[..., 1], dv[..., 2]
+    n = np.empty_like(points, dtype=np.float32)
+    n[..., 0] = uy * vz - uz * vy
+    n[..., 1] = uz * vx - ux * vz
+    n[..., 2] = ux * vy - uy * vx
+    norm = np.sqrt(channel_sum(n * n))
+    # orient towards the camera (n . p < 0) and normalise in one scale factor
+    facing = channel_sum(n * filled)
     with np.errstate(invalid="ignore", divide="ignore"):
-        n = n / norm
-    # orient towards the camera: n . p < 0
-    flip = np.einsum("hwc,hwc->hw", n, np.nan_to_num(points)) > 0
-    n[flip] *= -1
-    n[~valid | ~np.isfinite(smooth).all(axis=2) | (norm[..., 0] == 0)] = np.nan
-    return n.astype(np.float32)
+        scale = np.where(facing > 0, -1.0, 1.0).astype(np.float32) / norm
+    scale[~valid | ~known | (norm == 0)] = np.nan
+    n *= scale[..., None]
+    return n
 
 
-def pixel_area_m2(points: np.ndarray, normals: np.ndarray, fx: float, fy: float,
-                  min_cos: float = 0.25) -> np.ndarray:
-    """Metric area of the surface seen by each pixel.
-
-    A pixel at depth z covers ``z^2 / (fx fy)`` square metres of a fronto-parallel plane; a
-    surface tilted by angle theta to the viewing ray covers ``1 / cos(theta)`` times more
-    (clipped at ``1 / min_cos`` so grazing noise does not explode).
+def pixel_area_m2(points: np.ndarray, fx: float, fy: float) -> np.ndarray:
+    """Projected metric area of each pixel: ``z^2 / (fx fy)`` square metres, the area a pixel
+    covers on a plane facing the camera at depth z. Tilt is corrected per region (from the
+    region's mean normal) rather than per pixel, where normals are unreliable at edges.
 
     Returns
     -------
     (H, W) float32 square metres; 0 at invalid pixels.
     """
     z = points[..., 2]
-    rng = np.linalg.norm(points, axis=2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cos = np.abs(np.einsum("hwc,hwc->hw", normals, points)) / rng
+    area = (z * z) * np.float32(1.0 / (fx * fy))
+    return np.where(np.isfinite(area) & (z > 0), area, 0.0).astype(np.float32)
+
+
+def tilt_factor(normal: np.ndarray, centroid: np.ndarray, min_cos: float = 0.25) -> np.ndarray:
+    """``1 / cos`` of the angle between surface normals and viewing rays, clipped at
+    ``1 / min_cos``: how much more area a tilted surface has than its projection.
+
+    Parameters
+    ----------
+    normal, centroid : (N, 3) unit normals and camera-frame points.
+
+    Returns
+    -------
+    (N,) float64 >= 1; 1 where the normal is unknown.
+    """
+    ray = centroid / np.linalg.norm(centroid, axis=1, keepdims=True)
+    cos = np.abs(np.einsum("nc,nc->n", normal, ray))
     cos = np.where(np.isfinite(cos), np.clip(cos, min_cos, 1.0), 1.0)
-    area = (z * z) / (fx * fy) / cos
-    return np.where(np.isfinite(area), area, 0.0).astype(np.float32)
+    return 1.0 / cos

@@ -82,8 +82,9 @@ class Capture:
 
     @cached_property
     def pixel_area_m2(self) -> np.ndarray:
-        """(H, W) float32 metric area seen by each pixel (0 where invalid)."""
-        return geometry.pixel_area_m2(self.points, self.normals, self.camera.fx, self.camera.fy)
+        """(H, W) float32 projected metric area of each pixel, ``z^2 / (fx fy)`` (0 where
+        invalid); region areas correct it for the region's tilt."""
+        return geometry.pixel_area_m2(self.points, self.camera.fx, self.camera.fy)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -112,44 +113,65 @@ class Regions:
                     debug: Mapping[str, np.ndarray] | None = None) -> Regions:
         """Build regions and their stats from a label image (0 = background).
 
-        Only valid pixels count; labels are kept as given (not renumbered). ``bbox`` is
-        (N, 4) int32 ``[u0, v0, u1, v1]`` inclusive over the region's pixels.
+        Only valid pixels count; labels are kept as given (not renumbered). ``area_m2`` is the
+        projected pixel area corrected by the region's mean-normal tilt; ``bbox`` is (N, 4)
+        int32 ``[u0, v0, u1, v1]`` inclusive over the region's pixels. One sort of the pixels
+        by label (a radix sort when labels fit 16 bits) serves every stat and ``pixels()``.
         """
-        labels = np.ascontiguousarray(labels, dtype=np.int32)
-        lab = np.where(capture.valid, labels, 0)
+        labels = np.asarray(labels)
+        if labels.shape != capture.valid.shape:
+            raise ValueError(f"label image has shape {labels.shape}, capture is {capture.valid.shape}")
+        lab = np.where(capture.valid, labels, 0).astype(np.int32)
+        if lab.size and lab.min() < 0:
+            raise ValueError("labels must be >= 0 (0 = no region)")
         flat = lab.ravel()
-        n_max = int(flat.max()) + 1 if flat.size else 1
-        count = np.bincount(flat, minlength=n_max)
-        ids = np.nonzero(count)[0]
-        ids = ids[ids > 0].astype(np.int32)
-        area_all = np.bincount(flat, weights=capture.pixel_area_m2.ravel(), minlength=n_max)
-        pts = np.nan_to_num(capture.points.reshape(-1, 3))
-        cen = np.stack([np.bincount(flat, weights=pts[:, k], minlength=n_max) for k in range(3)], 1)
-        nrm_src = np.nan_to_num(capture.normals.reshape(-1, 3))
-        nrm = np.stack([np.bincount(flat, weights=nrm_src[:, k], minlength=n_max) for k in range(3)], 1)
+        top = int(flat.max()) if flat.size else 0
+        key = flat.astype(np.uint16) if top < 65536 else flat
+        order = np.argsort(key, kind="stable")
+        sorted_ids = flat[order]
+        first = int(np.searchsorted(sorted_ids, 1))  # skip background
+        order, sorted_ids = order[first:], sorted_ids[first:]
+        if sorted_ids.size:
+            cuts = np.flatnonzero(np.diff(sorted_ids)) + 1
+            starts = np.concatenate([[0], cuts]).astype(np.int64)
+        else:
+            starts = np.zeros(0, dtype=np.int64)
+        ends = np.append(starts[1:], sorted_ids.size).astype(np.int64)
+        ids = sorted_ids[starts].astype(np.int32)
+        count = (ends - starts).astype(np.int64)
+
+        def per_region_sum(values: np.ndarray) -> np.ndarray:
+            return np.add.reduceat(values[order], starts) if ids.size else np.zeros(0)
+
+        pts = capture.points.reshape(-1, 3)
+        nrm = capture.normals.reshape(-1, 3)
         with np.errstate(invalid="ignore", divide="ignore"):
-            cen = cen / count[:, None]
-            nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
-        h, w = lab.shape
-        vv, uu = np.divmod(np.arange(flat.size), w)
-        bbox = np.zeros((n_max, 4), dtype=np.int64)
-        bbox[:, 0] = w
-        bbox[:, 1] = h
-        sel = flat > 0
-        np.minimum.at(bbox[:, 0], flat[sel], uu[sel])
-        np.minimum.at(bbox[:, 1], flat[sel], vv[sel])
-        np.maximum.at(bbox[:, 2], flat[sel], uu[sel])
-        np.maximum.at(bbox[:, 3], flat[sel], vv[sel])
-        return cls(labels=lab, ids=ids, pixel_count=count[ids].astype(np.int64),
-                   area_m2=area_all[ids].astype(np.float64), centroid=cen[ids].astype(np.float64),
-                   normal=nrm[ids].astype(np.float64), bbox=bbox[ids].astype(np.int32),
-                   debug=dict(debug or {}))
+            cen = np.stack([per_region_sum(pts[:, k].astype(np.float64)) for k in range(3)], 1) / count[:, None] \
+                if ids.size else np.zeros((0, 3))
+            nsum = np.stack([per_region_sum(np.nan_to_num(nrm[:, k]).astype(np.float64)) for k in range(3)], 1) \
+                if ids.size else np.zeros((0, 3))
+            normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
+        proj_area = per_region_sum(capture.pixel_area_m2.ravel().astype(np.float64))
+        area = proj_area * geometry.tilt_factor(normal, cen) if ids.size else np.zeros(0)
+        w = lab.shape[1]
+        vv, uu = np.divmod(order, w)
+        if ids.size:
+            bbox = np.stack([np.minimum.reduceat(uu, starts), np.minimum.reduceat(vv, starts),
+                             np.maximum.reduceat(uu, starts), np.maximum.reduceat(vv, starts)], 1)
+        else:
+            bbox = np.zeros((0, 4))
+        regions = cls(labels=lab, ids=ids, pixel_count=count, area_m2=np.asarray(area, dtype=np.float64),
+                      centroid=np.asarray(cen, dtype=np.float64), normal=np.asarray(normal, dtype=np.float64),
+                      bbox=bbox.astype(np.int32), debug=dict(debug or {}))
+        regions.__dict__["_pixel_order"] = (order, starts, ends)
+        return regions
 
     def __len__(self) -> int:
         return int(self.ids.size)
 
     @cached_property
     def _pixel_order(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        # set by from_labels; computed here only for Regions built directly
         flat = self.labels.ravel()
         order = np.argsort(flat, kind="stable")
         sorted_ids = flat[order]
@@ -280,3 +302,21 @@ class GroundTruthItem:
     def top_corners(self) -> np.ndarray:
         """(4, 3) camera-frame corners of the top-face rectangle."""
         return top_face_corners(self.pose, self.size[0], self.size[1])
+
+
+@dataclass(frozen=True, eq=False)
+class SyntheticScene:
+    """A generated capture with its exact ground truth (from a ``scene_source`` plugin).
+
+    ``layout`` is the source's own description of the scene and ``layout_text`` the same as
+    text that the source can read back to render the scene again; ``debug`` holds noise-free
+    per-pixel maps of the rendering (e.g. ``item``: (H, W) int32, 0 = none, i + 1 = ground-truth
+    item i; ``part``: (H, W) uint8 face tag).
+    """
+
+    capture: Capture
+    ground_truth: tuple[GroundTruthItem, ...]
+    sensor: str
+    layout: Any = None
+    layout_text: str = ""
+    debug: Mapping[str, np.ndarray] = field(default_factory=dict)
