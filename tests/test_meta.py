@@ -41,3 +41,20 @@ def test_every_registered_params_field_is_described():
         assert doc, f"{reg.kind} plugin {reg.name} has no docstring"
         for field_name, field in reg.cls.Params.model_fields.items():
             assert field.description, f"{reg.kind} plugin {reg.name}: param {field_name} has no docstring"
+
+
+CONFIGS = Path(__file__).parent.parent / "configs"
+PIPELINE_CONFIGS = sorted(p for p in CONFIGS.rglob("*.yaml") if "layouts" not in p.parts)
+
+
+def test_shipped_configs_exist():
+    names = {p.relative_to(CONFIGS).as_posix() for p in PIPELINE_CONFIGS}
+    assert {"default.yaml", "conventional.yaml", "sites/example-site.yaml"} <= names
+
+
+@pytest.mark.parametrize("path", PIPELINE_CONFIGS, ids=lambda p: p.relative_to(CONFIGS).as_posix())
+def test_every_shipped_config_validates(path):
+    from framework.engine import Engine
+
+    engine = Engine.from_file(path, pm=get_plugin_manager(load_entry_points=False))
+    assert engine.graph.branches, f"{path} routes nothing"

@@ -1,0 +1,36 @@
+# depal default pipeline: the seed paper's method (surface-graph grouping of shrink-wrapped
+# product tops, plane fitting for boxed surfaces). Every threshold is metric, so this one file is
+# meant to work across sensors and camera distances; `depal plugins` documents every param.
+description: >-
+  Seed method: watershed over fused luminance/curvature edges, area + circle classification,
+  surface-graph grouping of product tops, RANSAC plane pose.
+seed: 0
+
+segmenter:
+  plugin: watershed_edges
+  params:
+    alpha: 0.25                  # eq. 1 weight of luminance vs curvature
+    min_region_area_m2: 0.00015  # smaller regions are dropped
+
+classifier:
+  plugin: area_circle
+  params:
+    box_min_area_m2: 0.016       # larger surfaces are boxed items, smaller ones product tops
+    circle_min_radius_m: 0.008
+    circle_max_radius_m: 0.07
+
+routes:
+  box:
+    kind: box
+    grouper: {plugin: single}
+    pose: {plugin: plane_ransac}
+  product_top:
+    kind: shrink_wrap
+    grouper:
+      plugin: surface_graph
+      params:
+        link_distance_m: 0.15    # tops closer than this are linked
+        tolerance_rel: 0.1       # cut edges more than 10% off the component's median spacing
+    pose: {plugin: plane_ransac}
+  noise: drop                    # small regions without a circle (film fragments)
+  support: drop                  # floor and pallet deck: never offered as items
