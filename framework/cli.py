@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "framework.commands.replay",
     "framework.commands.view",
     "framework.commands.eval",
+    "framework.commands.synth",
 )
 """Subcommand modules, in the order ``depal --help`` lists them."""
 

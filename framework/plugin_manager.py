@@ -21,7 +21,8 @@ from framework.registry import StageRegistry
 ENTRY_POINT_GROUP = "depal.plugins"
 
 DEFAULT_PLUGINS: tuple[str, ...] = ("plugins.single", "plugins.surface_graph", "plugins.plane_ransac",
-                                     "plugins.cylinder_ransac", "plugins.watershed_edges", "plugins.area_circle")
+                                     "plugins.cylinder_ransac", "plugins.watershed_edges", "plugins.area_circle",
+                                     "plugins.synth.source")
 """Built-in plugin modules, registered in this order (filled as plugins land)."""
 
 

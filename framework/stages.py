@@ -7,7 +7,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 from pydantic import BaseModel, ConfigDict
 
-from framework.types import Capture, Classification, Group, Grouping, Item, PoseFailure, Regions
+from framework.types import Capture, Classification, Group, Grouping, Item, PoseFailure, Regions, SyntheticScene
 
 SEGMENTER = "segmenter"
 CLASSIFIER = "classifier"
@@ -85,9 +85,21 @@ class PoseEstimator(Protocol):
     def estimate(self, capture: Capture, regions: Regions, group: Group) -> Item | PoseFailure: ...
 
 
+@runtime_checkable
+class SceneSource(Protocol):
+    """Makes captures with exact ground truth (synthetic scenes); scene ``index`` of a source
+    built with a given seed is always the same scene, whatever other indices are made."""
+
+    kind: ClassVar[str]
+    name: ClassVar[str]
+
+    def generate(self, index: int) -> SyntheticScene: ...
+
+
 PROTOCOL_OF: dict[str, type] = {
     SEGMENTER: Segmenter,
     CLASSIFIER: Classifier,
     GROUPER: Grouper,
     POSE: PoseEstimator,
+    SCENE_SOURCE: SceneSource,
 }
