@@ -546,7 +546,7 @@ def unit_stats(category: str) -> tuple[float, float]:
 
 
 FIT_CORRECTION: dict[str, float] = {"grains": 1.5, "paper_rolls": 1.6, "boxes": 1.05, "bottles": 0.9,
-                                    "cylinders": 1.03, "case": 0.7, "packs": 1.0}
+                                    "cylinders": 1.2, "case": 0.7, "packs": 0.8}
 """Extra block weight of categories whose units fit free rectangles less (or more) often than
 their area suggests; calibrated on 175 table1 layouts so item shares match Table 1 within
 about two points."""

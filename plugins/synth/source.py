@@ -22,7 +22,7 @@ from framework.stages import SCENE_SOURCE, Stage, StageParams
 from framework.types import Capture, SyntheticScene
 from plugins.synth.assemble import assemble
 from plugins.synth.layouts import MIXES, Layout, get_mix, layout_to_yaml, load_layout, sample_layout
-from plugins.synth.render import Caster, render
+from plugins.synth.render import Caster, Render, render
 from plugins.synth.sensor import SENSOR_PROFILES, measure
 from plugins.synth.truth import ground_truth
 
@@ -96,8 +96,17 @@ def render_layout(layout: Layout, noise_seed: np.random.SeedSequence, params: Sy
     capture = Capture(intensity=intensity, points=points, camera=geo.camera, name=name, source="synthetic")
     return SyntheticScene(capture=capture, ground_truth=tuple(gt), sensor=geo.profile.name, layout=geo.layout,
                           layout_text=layout_to_yaml(geo.layout),
-                          debug={"item": rendering.item, "part": rendering.part,
-                                 "depth_clean": rendering.t.astype(np.float32)})
+                          debug=debug_maps(rendering))
+
+
+def debug_maps(rendering: Render) -> dict[str, np.ndarray]:
+    """Noise-free per-pixel maps of a rendering: ``item`` (0 = none, i + 1 = ground-truth item
+    i), ``part`` (``meshes.PART_*`` of the opaque hit), ``depth_clean`` (z of the opaque hit,
+    inf = none) and ``film_depth`` (z of a film patch that returns light in front of it, else NaN)."""
+    s = rendering.surfaces
+    film = s.film_front & s.film_return
+    return {"item": rendering.item, "part": rendering.part, "depth_clean": rendering.t.astype(np.float32),
+            "film_depth": np.where(film, s.film_t, np.nan).astype(np.float32)}
 
 
 @hookimpl
