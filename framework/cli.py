@@ -12,6 +12,7 @@ from framework import __version__
 from framework.errors import DepalError
 
 COMMAND_MODULES: tuple[str, ...] = (
+    "framework.commands.demo",
     "framework.commands.run",
     "framework.commands.plugins",
     "framework.commands.config",
