@@ -64,6 +64,12 @@ class AreaCircle(Stage):
         """Fraction of the circumference that the region outline must follow."""
         circle_min_coverage: float = Field(default=0.75, gt=0.0, le=1.0)
         """Fraction of the circle's disc the (hole-filled) region must cover."""
+        product_max_tilt_deg: float = Field(default=20.0, ge=0.0, le=90.0)
+        """A product top (cap, lid, roll end) is flat and level: its normal lies within this angle
+        of "up"; sloped fragments (bottle shoulders, film folds) are noise."""
+        product_min_lower_frac: float = Field(default=0.25, ge=0.0, le=1.0)
+        """A product top stands out: at least this fraction of its border ring drops below it
+        (shoulders, gaps between products); fragments lying among higher tops do not."""
         concentric_tol_m: float = Field(default=0.006, ge=0.0, le=0.1)
         """Product tops whose circle centres are closer than this, one inside the other, merge."""
         support_ring_m: float = Field(default=0.015, gt=0.0, le=0.5)
@@ -75,9 +81,14 @@ class AreaCircle(Stage):
         support_min_ring_px: int = Field(default=12, ge=1, le=100000)
         """Fewest valid ring pixels for the border rule to decide (else it abstains)."""
         support_level_tol_m: float = Field(default=0.03, gt=0.0, le=1.0)
-        """Horizontal regions this close to a support level are support."""
+        """Height tolerance when comparing the ground with other large horizontal surfaces."""
         support_level_span_m: float = Field(default=0.2, ge=0.0, le=5.0)
-        """Support levels are taken only this far above the lowest one (floor to pallet deck)."""
+        """Everything up to this height above the ground is support: pallets are 0.1-0.17 m
+        high (EUR 0.144 m) and no item top lies within a few centimetres of the deck."""
+        ground_min_area_m2: float = Field(default=0.05, gt=0.0, le=100.0)
+        """Smallest horizontal region that can be the ground (floor) the pallet stands on."""
+        ground_max_lower_frac: float = Field(default=0.05, ge=0.0, le=1.0)
+        """The ground has (almost) nothing lower around it: at most this fraction of its ring."""
         support_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
         """Roughly horizontal: normal within this angle of the camera's viewing axis."""
 
@@ -98,14 +109,20 @@ class AreaCircle(Stage):
         f = float(np.sqrt(cam.fx * cam.fy))
         labels = [NOISE] * n
         circles = np.full((n, 3), np.nan)
-        higher = border_higher_fraction(capture, regions, p.support_ring_m, p.support_step_m,
-                                        p.support_min_ring_px)
-        support = support_mask(regions, higher, p)
+        higher, lower = border_height_fractions(capture, regions, p.support_ring_m, p.support_step_m,
+                                                p.support_min_ring_px)
+        support = support_mask(regions, higher, lower, p)
+        up = up_direction(regions, p.support_max_tilt_deg)
+        cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
+        stands_out = (cos_up >= np.cos(np.radians(p.product_max_tilt_deg))) \
+            & (np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac)
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
             elif regions.area_m2[i] >= p.box_min_area_m2:
                 labels[i] = BOX
+            elif not stands_out[i]:
+                continue  # a sloped or sunken fragment (bottle shoulder, film): noise
             else:
                 z = float(regions.centroid[i, 2])
                 if not np.isfinite(z) or z <= 0:
@@ -139,8 +156,21 @@ def border_higher_fraction(capture: Capture, regions: Regions, ring_m: float, st
     -------
     (N,) float64 in [0, 1]; NaN when the ring has fewer than ``min_ring_px`` valid pixels.
     """
+    return border_height_fractions(capture, regions, ring_m, step_m, min_ring_px)[0]
+
+
+def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, step_m: float,
+                            min_ring_px: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per region, the fractions of a metric ring just outside it that are higher and lower than
+    its plane by more than ``step_m`` (see :func:`border_higher_fraction`).
+
+    Returns
+    -------
+    higher, lower : (N,) float64 in [0, 1]; NaN when the ring has too few valid pixels.
+    """
     n = len(regions)
     out = np.full(n, np.nan)
+    low = np.full(n, np.nan)
     h, w = regions.labels.shape
     fx, fy = capture.camera.fx, capture.camera.fy
     f = float(np.sqrt(fx * fy))
@@ -162,33 +192,66 @@ def border_higher_fraction(capture: Capture, regions: Regions, ring_m: float, st
         pts = capture.points[b0:b1, a0:a1][ring].astype(np.float64)
         height = (pts - cen) @ nrm
         out[i] = float(np.mean(height > step_m))
-    return out
+        low[i] = float(np.mean(height < -step_m))
+    return out, low
 
 
-def support_mask(regions: Regions, higher: np.ndarray, p: AreaCircle.Params) -> np.ndarray:
-    """Which regions are support: border rule, then support levels (see module docstring).
+def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:
+    """(3,) unit "up" (towards the camera, normal to the floor): the area-weighted mean normal
+    of the roughly horizontal regions, or -z when there are none."""
+    if not len(regions):
+        return np.array([0.0, 0.0, -1.0])
+    nrm = np.nan_to_num(regions.normal)
+    flat = nrm[:, 2] <= -np.cos(np.radians(max_tilt_deg))
+    if not flat.any():
+        return np.array([0.0, 0.0, -1.0])
+    up = (nrm[flat] * regions.area_m2[flat, None]).sum(axis=0)
+    return up / np.linalg.norm(up)
+
+
+def ground_height(heights: np.ndarray, area: np.ndarray, horizontal: np.ndarray, lower: np.ndarray,
+                  p: AreaCircle.Params) -> float | None:
+    """Height (along "up") of the ground the pallet stands on, or None when it is not seen.
+
+    The ground is the lowest roughly horizontal region of at least ``ground_min_area_m2`` with
+    nothing lower around it (at most ``ground_max_lower_frac`` of its border ring is lower):
+    nothing is below a floor, while every item top or deck board has gaps or edges dropping
+    below it. Without such a region (a close view that shows only item tops) there is none.
+    """
+    cand = horizontal & (area >= p.ground_min_area_m2) & np.isfinite(heights) \
+        & (np.nan_to_num(lower, nan=0.0) <= p.ground_max_lower_frac)
+    if not cand.any():
+        return None
+    lowest_any = float(np.nanmin(np.where(horizontal & (area >= p.ground_min_area_m2), heights, np.nan)))
+    g = float(heights[cand].min())
+    # the ground must be the lowest large horizontal surface there is
+    return g if g <= lowest_any + p.support_level_tol_m else None
+
+
+def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: AreaCircle.Params) -> np.ndarray:
+    """Which regions are support (see the module docstring): everything within
+    ``support_level_span_m`` of the ground (floor, pallet deck and blocks, stray returns on
+    them) when the ground is seen; regions overlooked along most of their border in any case.
 
     Parameters
     ----------
     regions : the segmentation (N regions).
-    higher : (N,) fraction of each region's outer ring higher than it (NaN = undecided).
+    higher, lower : (N,) fractions of each region's outer ring higher / lower than it (NaN = undecided).
 
     Returns
     -------
     (N,) bool.
     """
     by_border = np.nan_to_num(higher, nan=0.0) > p.support_higher_frac
-    cos_tilt = np.abs(regions.normal[:, 2]) if len(regions) else np.zeros(0)
-    horizontal = np.nan_to_num(cos_tilt) >= np.cos(np.radians(p.support_max_tilt_deg))
-    depth = regions.centroid[:, 2] if len(regions) else np.zeros(0)
-    seeds = by_border & horizontal & np.isfinite(depth)
-    out = by_border.copy()
-    if seeds.any():
-        lowest = float(depth[seeds].max())
-        levels = depth[seeds & (depth >= lowest - p.support_level_span_m)]
-        near = np.abs(depth[:, None] - levels[None, :]).min(axis=1) <= p.support_level_tol_m
-        out |= near & horizontal
-    return out
+    if not len(regions):
+        return by_border
+    up = up_direction(regions, p.support_max_tilt_deg)
+    heights = regions.centroid @ up
+    horizontal = np.nan_to_num(regions.normal @ up) >= np.cos(np.radians(p.support_max_tilt_deg))
+    ground = ground_height(heights, regions.area_m2, horizontal, lower, p)
+    if ground is None:
+        return by_border
+    return by_border | (np.nan_to_num(heights - ground, nan=np.inf) <= p.support_level_span_m)
 
 
 def _filled_crop(regions: Regions, rid: int, pad: int) -> tuple[np.ndarray, np.ndarray, int, int]:

@@ -85,13 +85,19 @@ class WatershedEdges(Stage):
         separates surfaces joined by a neck narrower than twice this."""
         min_region_area_m2: float = Field(default=1.5e-4, ge=0.0, le=10.0)
         """Regions with a smaller metric area are dropped (a 28 mm cap is 6.2e-4 m2)."""
+        hole_max_diameter_m: float = Field(default=0.008, ge=0.0, le=0.1)
+        """Dropout holes (connected invalid pixels) no wider and no larger than a disc of this
+        diameter are bridged: seeds and basins grow across them, so a speckled dark or shiny
+        surface stays one region. Wider gaps (between items, shadows) stay boundaries. The
+        bridged pixels still carry no measurement."""
 
     def segment(self, capture: Capture) -> Regions:
         p = self.params
         valid = capture.valid
         fp = pixel_footprint_m(capture.points, valid, capture.camera.fx, capture.camera.fy)
-        smooth_px = odd_at_least_1(p.smooth_m / fp)
-        window_px = max(3, odd_at_least_1(p.curvature_window_m / fp))
+        limit_px = 2 * max(capture.shape) + 1  # a wider box window sees no more pixels
+        smooth_px = odd_at_least_1(metres_to_px(p.smooth_m, fp, limit_px))
+        window_px = max(3, odd_at_least_1(metres_to_px(p.curvature_window_m, fp, limit_px)))
         l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
         l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
         dev = surface_deviation(capture.points, valid, capture.normals, smooth_px, window_px)
@@ -101,10 +107,17 @@ class WatershedEdges(Stage):
         v = edge_value(l, c, p.alpha)
         v[step] = 1.0
         c[step] = 1.0
-        markers = interior_markers(v, valid & ~step, p.marker_edge_max,
-                                   p.marker_min_radius_m / fp)
-        labels = watershed_labels(v, markers, valid, step)
-        labels = split_and_filter(labels, valid & ~step, capture.pixel_area_m2, p.min_region_area_m2)
+        holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px))
+        if holes.any():
+            # a bridged hole takes the strongest edge value next to it: holes inside a face become
+            # interior, a hole on a boundary stays on it
+            grown = cv2.dilate(v, np.ones((3, 3), np.uint8))
+            v[holes] = grown[holes]
+        seg_valid = valid | holes
+        markers = interior_markers(v, seg_valid & ~step, p.marker_edge_max,
+                                   metres_to_px(p.marker_min_radius_m, fp, limit_px))
+        labels = watershed_labels(v, markers, seg_valid, step)
+        labels = split_and_filter(labels, seg_valid & ~step, capture.pixel_area_m2, p.min_region_area_m2)
         return Regions.from_labels(labels, capture, debug={"edge": v, "l": l, "c": c})
 
 
@@ -112,6 +125,14 @@ def odd_at_least_1(size_px: float) -> int:
     """``size_px`` rounded, then up to the next odd integer (at least 1)."""
     k = max(1, int(round(size_px)))
     return k if k % 2 == 1 else k + 1
+
+
+def metres_to_px(size_m: float, footprint_m: float, limit_px: float) -> float:
+    """``size_m`` in pixels of ``footprint_m`` metres, at most ``limit_px`` (also for a zero
+    footprint from absurd intrinsics), so kernels never outgrow the image."""
+    if footprint_m <= 0:
+        return float(limit_px) if size_m > 0 else 0.0
+    return min(size_m / footprint_m, float(limit_px))
 
 
 def pixel_footprint_m(points: np.ndarray, valid: np.ndarray, fx: float, fy: float) -> float:
@@ -131,7 +152,8 @@ def pixel_footprint_m(points: np.ndarray, valid: np.ndarray, fx: float, fy: floa
     step = max(1, int(np.sqrt(valid.size / 40000)))
     z = points[::step, ::step, 2][valid[::step, ::step]]
     zm = float(np.median(z)) if z.size else 1.0
-    return zm / float(np.sqrt(fx * fy))
+    f = float(np.sqrt(fx * fy))
+    return zm / f if f > 0 else float("inf")
 
 
 @lru_cache(maxsize=16)
@@ -245,6 +267,30 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float)
     out[1:, :] |= sv
     out[:-1, :] |= sv
     return out
+
+
+def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
+    """Invalid pixels in 8-connected holes no wider and no larger than a disc of
+    ``max_diameter_px``: sensor dropouts inside a surface, not gaps between items.
+
+    Parameters
+    ----------
+    valid : (H, W) bool.
+    max_diameter_px : the largest hole's bounding-box side, in pixels.
+
+    Returns
+    -------
+    (H, W) bool.
+    """
+    if max_diameter_px < 1.0 or valid.all():
+        return np.zeros_like(valid)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8), connectivity=8,
+                                                        ltype=cv2.CV_32S)
+    side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+    area = stats[:, cv2.CC_STAT_AREA]
+    small = (side <= max_diameter_px) & (area <= np.pi / 4.0 * max_diameter_px**2 + 1)
+    small[0] = False  # label 0 is the valid pixels
+    return small[lab]
 
 
 def edge_value(l: np.ndarray, c: np.ndarray, alpha: float) -> np.ndarray:
