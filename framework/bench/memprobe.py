@@ -1,0 +1,64 @@
+"""Peak memory of one pipeline run in a fresh process, so that nothing else the benchmark did
+(rendering, other sizes) raises the high-water mark.
+
+``python -m framework.bench.memprobe SCENE_DIR CONFIG`` loads the capture directory, builds the
+engine, notes the start-up high-water mark, resets it to the current RSS where the OS allows
+(Linux ``clear_refs``), runs the capture once (no warm-up: the first run of a process, as a
+cell would see after a restart) and prints one JSON line: ``startup_peak_rss_mib``,
+``rss_before_run_mib``, ``rss_peak_mib`` (``getrusage`` high-water mark after the run),
+``run_increase_mib``, ``peak_reset`` (False: the peak may be the start-up one), ``total_ms``,
+``items``, ``width``, ``height``. :func:`probe` starts it and parses that line.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from framework.errors import DepalError
+from framework.types import Capture
+
+
+def probe(capture: Capture, config: Path, timeout_s: float = 1800.0) -> dict[str, Any]:
+    """Write ``capture`` to a temporary directory and measure one run of it in a child process."""
+    from framework.io import write_capture
+
+    with tempfile.TemporaryDirectory(prefix="depal-memprobe-") as tmp:
+        scene = Path(tmp) / capture.name
+        write_capture(scene, capture, intensity_bits=16)
+        proc = subprocess.run([sys.executable, "-m", "framework.bench.memprobe", str(scene), str(config)],
+                              capture_output=True, text=True, timeout=timeout_s, check=False)
+    if proc.returncode != 0:
+        tail = proc.stderr.strip().splitlines()[-3:]
+        raise DepalError(f"memory probe of {capture.name} failed (exit {proc.returncode}): {' | '.join(tail)}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv: list[str]) -> int:
+    from framework.bench.timing import current_rss_mib, peak_rss_mib, reset_peak_rss
+    from framework.engine import Engine
+    from framework.io import load_capture
+
+    scene_dir, config = argv
+    engine = Engine.from_file(config)
+    capture = load_capture(scene_dir)
+    startup = peak_rss_mib()
+    reset = reset_peak_rss()
+    before = current_rss_mib() if reset else None
+    before = before if before is not None else startup
+    result = engine.run(capture)
+    peak = peak_rss_mib()
+    print(json.dumps({"startup_peak_rss_mib": round(startup, 1), "rss_before_run_mib": round(before, 1),
+                      "rss_peak_mib": round(peak, 1), "run_increase_mib": round(peak - before, 1),
+                      "peak_reset": reset,
+                      "total_ms": round(float(result.timing_ms.get("total", 0.0)), 1), "items": len(result.items),
+                      "width": capture.camera.width, "height": capture.camera.height}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
