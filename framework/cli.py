@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 
 from framework import __version__
-from framework.errors import DepalError
+from framework.errors import DepalError, one_line
 
 COMMAND_MODULES: tuple[str, ...] = (
     "framework.commands.demo",
@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "framework.commands.view",
     "framework.commands.eval",
     "framework.commands.synth",
+    "framework.commands.bench",
 )
 """Subcommand modules, in the order ``depal --help`` lists them."""
 
@@ -51,7 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DepalError as exc:
         if args.debug:
             raise
-        print(f"depal: error: {exc}", file=sys.stderr)
+        print(f"depal: error: {one_line(str(exc))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("depal: interrupted; only complete files were written", file=sys.stderr)
