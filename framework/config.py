@@ -24,6 +24,10 @@ from framework.registry import did_you_mean
 MAX_ALIASES = 64
 MAX_DEPTH = 32
 MAX_EXTENDS = 16
+MAX_CONFIG_BYTES = 1 << 20
+"""Largest config file (or text) read; a pipeline config is a few kilobytes."""
+MAX_SEED = 2**31 - 1
+"""Largest ``seed``: Open3D's generator takes a C int."""
 
 
 class _Strict(BaseModel):
@@ -114,7 +118,7 @@ class PipelineConfig(_Strict):
 
     description: str = ""
     """Free text: what this config is for."""
-    seed: int = Field(default=0, ge=0)
+    seed: int = Field(default=0, ge=0, le=MAX_SEED)
     """Seed of every random choice (RANSAC) so runs are reproducible."""
     segmenter: StageSpec
     """Splits the capture into regions."""
@@ -172,13 +176,37 @@ def _check_depth(node: Any, path: str, depth: int = 0) -> None:
             _check_depth(v, path, depth + 1)
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """The safe loader, refusing a key given twice in one mapping (PyYAML keeps the last one
+    silently); keys merged in with ``<<`` may still be overridden."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=deep)
+            try:
+                first = seen.get(key)
+            except TypeError:  # unhashable: the base class reports it
+                continue
+            if first is not None:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {key!r} (first given on line {first + 1})", key_node.start_mark)
+            seen[key] = key_node.start_mark.line
+        return super().construct_mapping(node, deep=deep)
+
+
 def parse_yaml(text: str, path: str) -> dict[str, Any]:
-    """Safe-load one YAML mapping; syntax errors give line and column; aliases are bounded."""
+    """Safe-load one YAML mapping; syntax errors give line and column; aliases are bounded;
+    a key given twice is refused."""
+    if len(text) > MAX_CONFIG_BYTES:
+        raise ConfigError(f"config is {len(text)} characters; at most {MAX_CONFIG_BYTES} are allowed", path)
     try:
         aliases = sum(isinstance(ev, yaml.AliasEvent) for ev in yaml.parse(text, Loader=yaml.SafeLoader))
         if aliases > MAX_ALIASES:
             raise ConfigError(f"{aliases} YAML aliases; at most {MAX_ALIASES} are allowed", path)
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)  # a SafeLoader subclass: safe
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
@@ -237,7 +265,12 @@ def _layers(path: Path, seen: tuple[Path, ...] = ()) -> Iterator[tuple[Path, dic
         raise ConfigError(f"'extends' cycle: {chain}", path, "extends")
     if len(seen) >= MAX_EXTENDS:
         raise ConfigError(f"'extends' chain longer than {MAX_EXTENDS} files", path, "extends")
+    if path.is_dir():
+        raise ConfigError("is a directory, not a config file", path)
     try:
+        size = path.stat().st_size
+        if size > MAX_CONFIG_BYTES:
+            raise ConfigError(f"file is {size} bytes; a config may have at most {MAX_CONFIG_BYTES}", path)
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError("config file not found", path) from None
@@ -249,6 +282,8 @@ def _layers(path: Path, seen: tuple[Path, ...] = ()) -> Iterator[tuple[Path, dic
         if not isinstance(base, str) or not base:
             raise ConfigError("'extends' must be a file path", path, "extends")
         base_path = (path.parent / base)
+        if base_path.is_dir():
+            raise ConfigError(f"base config {base!r} is a directory, not a file ({base_path})", path, "extends")
         if not base_path.is_file():
             raise ConfigError(f"base config {base!r} not found (looked at {base_path})", path, "extends")
         yield from _layers(base_path, (*seen, resolved))

@@ -12,7 +12,7 @@ import numpy as np
 import pluggy
 
 from framework.config import LoadedConfig, load_config
-from framework.errors import DepalError, StageError
+from framework.errors import StageError
 from framework.graph import RoutingGraph, build_graph
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.registry import StageRegistry
@@ -72,11 +72,11 @@ class Engine:
         t0 = time.perf_counter()
         try:
             out = fn(*args)
-        except DepalError as exc:
+        except StageError as exc:
             hook.depal_on_stage_error(stage=stage, plugin=plugin.name, capture=capture, context=ctx,
                                       route=route, error=exc)
             raise
-        except Exception as exc:
+        except Exception as exc:  # also a plugin's own DepalError: named with its stage and plugin
             hook.depal_on_stage_error(stage=stage, plugin=plugin.name, capture=capture, context=ctx,
                                       route=route, error=exc)
             raise StageError(stage, plugin.name, ctx.scene, f"{type(exc).__name__}: {exc}") from exc

@@ -6,6 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def one_line(text: str) -> str:
+    """``text`` with its lines joined by spaces (a plugin's or library's multi-line message)."""
+    return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
+
+
 class DepalError(Exception):
     """Base of every error depal reports to a user (bad input, bad config, broken plugin)."""
 
@@ -55,8 +60,8 @@ class StageError(DepalError):
         self.stage = stage
         self.plugin = plugin
         self.scene = scene
-        self.detail = message
-        super().__init__(f"scene {scene}: stage {stage} (plugin {plugin!r}) failed: {message}")
+        self.detail = one_line(message)
+        super().__init__(f"scene {scene}: stage {stage} (plugin {plugin!r}) failed: {self.detail}")
 
 
 class OutputExistsError(DepalError):

@@ -24,6 +24,11 @@ GT_FORMAT = "depal.gt/1"
 RESULT_FORMAT = "depal.result/1"
 MAX_ABS_COORD_M = 1000.0
 """Points farther than this from the camera are treated as not measured (sensor garbage)."""
+FOCAL_RANGE_PX = (1e-3, 1e7)
+"""Accepted focal lengths ``fx``, ``fy`` in pixels; outside it the metric-to-pixel conversions
+(areas ``z^2 / (fx fy)``, windows ``size f / z``) under- or overflow, and no real sensor is there."""
+MAX_PRINCIPAL_PX = 1e7
+"""Largest accepted ``|cx|``, ``|cy|`` in pixels (beyond it float32 pixel rays overflow)."""
 
 
 # -- atomic output ------------------------------------------------------------------------------
@@ -34,16 +39,18 @@ def atomic_write(path: str | Path, writer: Callable[[Path], None], overwrite: bo
     if path.exists() and not overwrite:
         raise OutputExistsError(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
+    tmp_path: Path | None = None
+    try:  # everything after mkstemp inside: an interrupt (Ctrl-C) at any point removes the temp file
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        tmp_path = Path(tmp)
+        os.close(fd)
         writer(tmp_path)
         if not overwrite and path.exists():
             raise OutputExistsError(path)
         os.replace(tmp_path, path)
     except BaseException:
-        tmp_path.unlink(missing_ok=True)
+        if tmp_path is not None:
+            tmp_path.unlink(missing_ok=True)
         raise
     return path
 
@@ -65,6 +72,8 @@ def read_json(path: Path) -> dict[str, Any]:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise CaptureError(path, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+    except RecursionError:
+        raise CaptureError(path, "invalid JSON: nesting is too deep") from None
     if not isinstance(data, dict):
         raise CaptureError(path, "top level must be a JSON object")
     return data
@@ -79,7 +88,9 @@ def _require(data: dict[str, Any], key: str, path: Path, prefix: str = "") -> An
 
 def _number(value: Any, path: Path, field: str, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise CaptureError(path, f"must be a number, got {value!r}", field)
+        raise CaptureError(path, f"must be a number, got {_short(value)}", field)
+    if isinstance(value, int) and abs(value) > 1e300:  # math.isfinite would overflow
+        raise CaptureError(path, f"must be a finite number, got an integer of {value.bit_length()} bits", field)
     if not math.isfinite(value):
         raise CaptureError(path, f"must be finite, got {value!r}", field)
     if positive and value <= 0:
@@ -87,9 +98,18 @@ def _number(value: Any, path: Path, field: str, positive: bool = False) -> float
     return float(value)
 
 
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, so an error stays one short line."""
+    try:
+        text = repr(value)
+    except ValueError:  # an integer too long to print
+        text = f"<{type(value).__name__} too long to print>"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
 def _int(value: Any, path: Path, field: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise CaptureError(path, f"must be a positive integer, got {value!r}", field)
+        raise CaptureError(path, f"must be a positive integer, got {_short(value)}", field)
     return int(value)
 
 
@@ -107,13 +127,22 @@ def parse_camera(data: Any, path: Path, field: str = "camera") -> Camera:
     fy = _number(_require(data, "fy", path, field + "."), path, field + ".fy", positive=True)
     cx = _number(_require(data, "cx", path, field + "."), path, field + ".cx")
     cy = _number(_require(data, "cy", path, field + "."), path, field + ".cy")
+    lo, hi = FOCAL_RANGE_PX
+    for name, f in (("fx", fx), ("fy", fy)):
+        if not lo <= f <= hi:
+            raise CaptureError(path, f"focal length must be within [{lo:g}, {hi:g}] pixels, got {f!r}",
+                               f"{field}.{name}")
+    for name, c in (("cx", cx), ("cy", cy)):
+        if abs(c) > MAX_PRINCIPAL_PX:
+            raise CaptureError(path, f"principal point must be within +-{MAX_PRINCIPAL_PX:g} pixels, got {c!r}",
+                               f"{field}.{name}")
     return Camera(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy)
 
 
 def _pose(value: Any, path: Path, field: str) -> np.ndarray:
     try:
         pose = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise CaptureError(path, "must be a 4x4 array of numbers", field) from None
     if pose.shape != (4, 4) or not np.isfinite(pose).all():
         raise CaptureError(path, f"must be a finite 4x4 matrix, got shape {pose.shape}", field)
@@ -145,11 +174,15 @@ def _read_npy(path: Path, field: str) -> np.ndarray:
     if not path.is_file():
         raise CaptureError(path, "file not found", field)
     try:
-        arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        raise CaptureError(path, f"not a readable .npy array: {exc}", field) from None
+        # memory-mapped: the header's dtype and shape are checked before any data is read, so a
+        # header claiming a huge array (or a truncated file) is an error, not an allocation
+        arr = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (ValueError, OSError, EOFError, OverflowError) as exc:
+        raise CaptureError(path, f"not a readable .npy array: {_short(str(exc), 160)}", field) from None
     if not isinstance(arr, np.ndarray):
-        raise CaptureError(path, "not a single .npy array", field)
+        if hasattr(arr, "close"):
+            arr.close()
+        raise CaptureError(path, "not a single .npy array (an .npz archive?)", field)
     return arr
 
 
@@ -204,7 +237,7 @@ def load_capture(scene_dir: str | Path) -> Capture:
         raise CaptureError(meta_path, "exactly one of 'points' and 'depth' must name the geometry file",
                            "points/depth")
     for key in ("intensity", "points", "depth"):
-        if key in meta and (not isinstance(meta[key], str) or not meta[key]):
+        if key in meta and (not isinstance(meta[key], str) or not meta[key] or "\x00" in meta[key]):
             raise CaptureError(meta_path, "must be a file name", key)
     inten_path = scene_dir / _require(meta, "intensity", meta_path)
     intensity = intensity_to_float(_read_png(inten_path, "intensity"), inten_path)
@@ -251,9 +284,14 @@ def write_capture(scene_dir: str | Path, capture: Capture, sensor: str = "", ove
     img = np.clip(np.round(capture.intensity * scale), 0, scale).astype(dtype)
 
     def _png(p: Path) -> None:
-        if not cv2.imwrite(str(p) + ".png", img):
-            raise CaptureError(p, "could not write PNG")
-        os.replace(str(p) + ".png", p)
+        named = Path(str(p) + ".png")  # cv2 picks the encoder by extension
+        try:
+            if not cv2.imwrite(str(named), img):
+                raise CaptureError(p, "could not write PNG")
+            os.replace(named, p)
+        except BaseException:
+            named.unlink(missing_ok=True)
+            raise
 
     atomic_write(scene_dir / "intensity.png", _png, overwrite=overwrite)
     def _npy(p: Path) -> None:

@@ -65,6 +65,12 @@ def main(args: argparse.Namespace) -> int:
     if args.out and len(scenes) > 1:
         raise DepalError("--out takes one scene; use --out-dir DIR for several")
     outs = [output_path(s, args) for s in scenes]
+    first_for: dict[Path, Path] = {}
+    for scene, o in zip(scenes, outs, strict=True):
+        other = first_for.setdefault(o.resolve(), scene)
+        if other is not scene:
+            raise DepalError(f"scenes {other} and {scene} would both write {o}; give each scene once, "
+                             "with distinct directory names")
     if not args.overwrite:
         for o in outs:
             if o.exists():

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from framework.errors import CaptureError, DepalError, StageError
+from framework.errors import CaptureError, DepalError
 from framework.evaluation.metrics import SceneScore, failed_scene_score, score_scene
 from framework.evaluation.params import EvalParams
 from framework.evaluation.summary import ConfigSummary, category_order, summarise
@@ -139,7 +139,7 @@ def score_one(engine: Any, scene: Scene, index: int, params: EvalParams) -> Scen
     try:
         capture = load_capture(scene.path)
         result = gt_as_result(scene) if engine is None else engine.run(capture, index=index)
-    except (StageError, CaptureError) as exc:
+    except DepalError as exc:  # StageError, CaptureError, or a plugin's own error: this scene failed
         return failed_scene_score(scene.name, scene.gt, str(exc))
     return score_scene(scene.gt, result, capture.camera, params, scene=scene.name)
 
