@@ -257,6 +257,9 @@ class PlaneRansac(Stage):
         """Groups with fewer measured pixels fail ("too few points")."""
         min_inlier_ratio: float = Field(default=0.3, ge=0.0, le=1.0)
         """The plane must explain at least this fraction of the group's points."""
+        curved_band_m: float = Field(default=0.04, ge=0.0, le=0.5)
+        """When the plane explains too little (a bulged sack top), the mean plane of the points
+        within this distance is the top face instead; 0 disables it."""
         border_trim_m: float = Field(default=0.003, ge=0.0, le=0.1)
         """Box: the inlier mask is opened by a square of this half-size, removing thinner spurs."""
         keep_part_fraction: float = Field(default=0.25, gt=0.0, le=1.0)
@@ -284,6 +287,14 @@ class PlaneRansac(Stage):
             return PoseFailure("no plane found", region_ids=ids)
         normal, offset, inl, origin = fit
         ratio = float(inl.mean())
+        if ratio < p.min_inlier_ratio and p.curved_band_m > p.distance_threshold_m:
+            # a soft or bulged top (a sack, a domed lid) is no plane at the sensor's precision:
+            # take the mean plane of the points within a wider band as its top face
+            wide = fit_plane(pts, p.curved_band_m, p.ransac_iterations, p.ransac_max_points,
+                             p.refit_max_points, self.seed)
+            if wide is not None and float(wide[2].mean()) >= p.min_inlier_ratio:
+                normal, offset, inl, origin = wide
+                ratio = float(inl.mean())
         if ratio < p.min_inlier_ratio:
             return PoseFailure(f"plane explains only {ratio:.0%} of {idx.size} points "
                                f"(min_inlier_ratio {p.min_inlier_ratio})", region_ids=ids)

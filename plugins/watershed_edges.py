@@ -80,12 +80,15 @@ class WatershedEdges(Stage):
         differences measured in the capture (adapts to the sensor's noise)."""
         marker_edge_max: float = Field(default=0.2, gt=0.0, lt=1.0)
         """Edge value below which a pixel may be a surface interior (a watershed seed)."""
+        marker_smooth_m: float = Field(default=0.006, ge=0.0, le=0.05)
+        """Seeds are found on the edge map averaged over a window this wide, so sensor-noise
+        speckle inside a face does not split its interior into many seeds."""
         marker_min_radius_m: float = Field(default=0.003, ge=0.0, le=0.2)
         """Seeds are interior pixels at least this far from any edge or invalid pixel; also
         separates surfaces joined by a neck narrower than twice this."""
         min_region_area_m2: float = Field(default=1.5e-4, ge=0.0, le=10.0)
         """Regions with a smaller metric area are dropped (a 28 mm cap is 6.2e-4 m2)."""
-        hole_max_diameter_m: float = Field(default=0.008, ge=0.0, le=0.1)
+        hole_max_diameter_m: float = Field(default=0.015, ge=0.0, le=0.1)
         """Dropout holes (connected invalid pixels) no wider and no larger than a disc of this
         diameter are bridged: seeds and basins grow across them, so a speckled dark or shiny
         surface stays one region. Wider gaps (between items, shadows) stay boundaries. The
@@ -114,7 +117,11 @@ class WatershedEdges(Stage):
             grown = cv2.dilate(v, np.ones((3, 3), np.uint8))
             v[holes] = grown[holes]
         seg_valid = valid | holes
-        markers = interior_markers(v, seg_valid & ~step, p.marker_edge_max,
+        # seeds come from the edge map averaged over a small metric window, so speckle of sensor
+        # noise inside a face does not break its interior into many seeds
+        seed_px = odd_at_least_1(metres_to_px(p.marker_smooth_m, fp, limit_px))
+        v_seed = cv2.blur(v, (seed_px, seed_px)) if seed_px > 1 else v
+        markers = interior_markers(v_seed, seg_valid & ~step, p.marker_edge_max,
                                    metres_to_px(p.marker_min_radius_m, fp, limit_px))
         labels = watershed_labels(v, markers, seg_valid, step)
         labels = split_and_filter(labels, seg_valid & ~step, capture.pixel_area_m2, p.min_region_area_m2)

@@ -196,7 +196,7 @@ def test_degenerate_groups_are_failures_with_reasons():
     assert isinstance(line, PoseFailure) and "degenerate rectangle" in line.reason
     trimmed = est.estimate(cap, regions, Group((2,)))
     assert isinstance(trimmed, PoseFailure) and "after border trimming" in trimmed.reason
-    scatter = est.estimate(cap, regions, Group((3,)))
+    scatter = PlaneRansac(PlaneRansac.Params(curved_band_m=0.0)).estimate(cap, regions, Group((3,)))
     assert isinstance(scatter, PoseFailure) and "plane explains only" in scatter.reason
     lone = est.estimate(cap, regions, Group((2,), info={"spacing_m": 0.0}))  # no usable spacing: box path
     assert isinstance(lone, PoseFailure)
@@ -253,3 +253,26 @@ def test_speed_per_box_at_sensor_resolution(request):
     median = float(np.median(times))
     print(f"plane_ransac: median {median:.2f} ms per box over {len(times)} calls")
     assert median < 6.0  # target 3 ms; loose bound for loaded machines
+
+
+def test_bulged_top_uses_the_mean_plane_of_a_wider_band():
+    """A sack-like dome (40 mm high) is no plane at 5 mm, but its mean plane gives the top face."""
+    import scene_builder as sb
+
+    cam = sb.camera(320, 256, fx=500.0)
+    scene = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.5, 0.3, 0.2)])
+    cap = sb.render(scene, cam)
+    labels = sb.label_image(scene, cam)
+    pts = cap.points.copy()
+    inside = labels == 1
+    x, y = pts[..., 0] / 0.25, pts[..., 1] / 0.15
+    dome = 0.04 * np.clip((1.0 - x * x) * (1.0 - y * y), 0.0, 1.0)
+    pts[..., 2] = np.where(inside, pts[..., 2] - dome, pts[..., 2])
+    cap = with_points(cap, pts)
+    regions = Regions.from_labels(labels, cap)
+    strict = PlaneRansac(PlaneRansac.Params(curved_band_m=0.0)).estimate(cap, regions, Group((1,)))
+    assert isinstance(strict, PoseFailure) and "plane explains only" in strict.reason
+    item = PlaneRansac().estimate(cap, regions, Group((1,)))
+    assert isinstance(item, Item)
+    assert abs(item.size[0] - 0.5) < 0.02 and abs(item.size[1] - 0.3) < 0.02
+    assert np.degrees(np.arccos(abs(item.pose[2, 2]))) < 2.0
