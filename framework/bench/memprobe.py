@@ -2,12 +2,14 @@
 (rendering, other sizes) raises the high-water mark.
 
 ``python -m framework.bench.memprobe SCENE_DIR CONFIG`` loads the capture directory, builds the
-engine, notes the start-up high-water mark, resets it to the current RSS where the OS allows
-(Linux ``clear_refs``), runs the capture once (no warm-up: the first run of a process, as a
-cell would see after a restart) and prints one JSON line: ``startup_peak_rss_mib``,
-``rss_before_run_mib``, ``rss_peak_mib`` (``getrusage`` high-water mark after the run),
-``run_increase_mib``, ``peak_reset`` (False: the peak may be the start-up one), ``total_ms``,
-``items``, ``width``, ``height``. :func:`probe` starts it and parses that line.
+engine, notes the start-up high-water mark, then runs the capture twice, each time after
+resetting the mark to the current RSS where the OS allows (Linux ``clear_refs``): the first
+run of a process (lazy initialisation included, as a cell sees after a restart) and a second,
+steady one. It prints one JSON line: ``startup_peak_rss_mib``, ``first_run_peak_rss_mib``,
+``first_run_increase_mib``, ``rss_before_run_mib``, ``rss_peak_mib`` (``getrusage`` high-water
+mark after the second run), ``run_increase_mib``, ``peak_reset`` (False: the peaks may be the
+start-up one), ``total_ms`` (second run), ``items``, ``width``, ``height``. :func:`probe` starts
+it and parses that line.
 """
 
 from __future__ import annotations
@@ -38,8 +40,18 @@ def probe(capture: Capture, config: Path, timeout_s: float = 1800.0) -> dict[str
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def _measured_run(engine: Any, capture: Capture, startup: float) -> tuple[float, float, bool, Any]:
+    """(RSS before, RSS high-water mark after, whether the mark was reset, result) of one run."""
+    from framework.bench.timing import current_rss_mib, fresh, peak_rss_mib, reset_peak_rss
+
+    reset = reset_peak_rss()
+    before = current_rss_mib() if reset else None
+    result = engine.run(fresh(capture))
+    return (before if before is not None else startup), peak_rss_mib(), reset, result
+
+
 def main(argv: list[str]) -> int:
-    from framework.bench.timing import current_rss_mib, peak_rss_mib, reset_peak_rss
+    from framework.bench.timing import peak_rss_mib
     from framework.engine import Engine
     from framework.io import load_capture
 
@@ -47,14 +59,13 @@ def main(argv: list[str]) -> int:
     engine = Engine.from_file(config)
     capture = load_capture(scene_dir)
     startup = peak_rss_mib()
-    reset = reset_peak_rss()
-    before = current_rss_mib() if reset else None
-    before = before if before is not None else startup
-    result = engine.run(capture)
-    peak = peak_rss_mib()
-    print(json.dumps({"startup_peak_rss_mib": round(startup, 1), "rss_before_run_mib": round(before, 1),
-                      "rss_peak_mib": round(peak, 1), "run_increase_mib": round(peak - before, 1),
-                      "peak_reset": reset,
+    first_before, first_peak, reset, _ = _measured_run(engine, capture, startup)
+    before, peak, reset2, result = _measured_run(engine, capture, startup)
+    print(json.dumps({"startup_peak_rss_mib": round(startup, 1),
+                      "first_run_peak_rss_mib": round(first_peak, 1),
+                      "first_run_increase_mib": round(first_peak - first_before, 1),
+                      "rss_before_run_mib": round(before, 1), "rss_peak_mib": round(peak, 1),
+                      "run_increase_mib": round(peak - before, 1), "peak_reset": reset and reset2,
                       "total_ms": round(float(result.timing_ms.get("total", 0.0)), 1), "items": len(result.items),
                       "width": capture.camera.width, "height": capture.camera.height}))
     return 0

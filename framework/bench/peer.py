@@ -43,11 +43,12 @@ class PeerParams(StageParams):
     """RANSAC iterations of the floor plane."""
     min_height_m: float = Field(default=0.18, ge=0.0, le=3.0)
     """Points lower than this above the floor are dropped (EUR pallet deck: 0.144 m)."""
-    cluster_eps_m: float = Field(default=0.013, gt=0.0, le=0.5)
-    """DBSCAN neighbourhood radius (1.6 voxels: gaps wider than ~13 mm split clusters; chosen
-    from 0.006-0.01 m voxels x 1.3-2 on six table1 scenes of seed 0)."""
-    cluster_min_points: int = Field(default=10, ge=1, le=10_000)
-    """DBSCAN core-point neighbour count."""
+    cluster_eps_m: float = Field(default=0.012, gt=0.0, le=0.5)
+    """DBSCAN neighbourhood radius (1.5 voxels: gaps wider than ~12 mm split clusters; chosen
+    with ``voxel_m`` and ``cluster_min_points`` on six table1 scenes of seed 0)."""
+    cluster_min_points: int = Field(default=7, ge=1, le=10_000)
+    """DBSCAN core-point neighbour count, self included (a flat surface's voxel lattice gives 9
+    within 1.5 voxels, so every interior point of a clean surface is a core point)."""
     plane_distance_m: float = Field(default=0.008, gt=0.0, le=0.1)
     """RANSAC inlier distance of each cluster's top-face plane."""
     plane_iterations: int = Field(default=300, ge=10, le=100_000)

@@ -16,7 +16,8 @@ JSON (``depal bench --json OUT``, format ``depal.bench/1``; times in ms, memory 
   ``detections``, ``false_positives``, ``categories``
 - ``time_ratio_depal_over_peer``: median total of depal / median total of the peer
 - ``memory``: ``process_peak_rss_mib`` (whole benchmark process), ``tracemalloc_peak_mib`` (one
-  run), ``one_run`` and ``large_input`` (fresh-process probes: ``startup_peak_rss_mib``,
+  run), ``one_run`` and ``large_input`` (fresh-process probes, see :mod:`framework.bench.memprobe`:
+  ``startup_peak_rss_mib``, ``first_run_peak_rss_mib``, ``first_run_increase_mib``,
   ``rss_before_run_mib``, ``rss_peak_mib``, ``run_increase_mib``, ``peak_reset``, ``total_ms``,
   ``items``, ``width``, ``height``)
 - ``sweeps``: ``resolution`` (``layout_items``, ``points``: [{``resolution``, ``pixels``, ``runs``,
@@ -132,7 +133,8 @@ def format_text(doc: dict[str, Any]) -> str:
         if key in mem:
             p = mem[key]
             out.append(f"  {key.replace('_', ' ')} {p['width']}x{p['height']} (fresh process): peak RSS "
-                       f"{p['rss_peak_mib']:.0f} (+{p['run_increase_mib']:.0f} during the run), "
+                       f"{p['rss_peak_mib']:.0f} (+{p['run_increase_mib']:.0f} during the run; first run of "
+                       f"the process: peak {p['first_run_peak_rss_mib']:.0f}, +{p['first_run_increase_mib']:.0f}), "
                        f"{p['total_ms']:.0f} ms, {p['items']} items")
     sw = doc["sweeps"]
     out += ["", f"size sweep ({sw['resolution']['layout_items']}-item layout, same field of view)"]
