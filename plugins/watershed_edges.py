@@ -80,6 +80,12 @@ class WatershedEdges(Stage):
         differences measured in the capture (adapts to the sensor's noise)."""
         marker_edge_max: float = Field(default=0.2, gt=0.0, lt=1.0)
         """Edge value below which a pixel may be a surface interior (a watershed seed)."""
+        bridge_window_m: float = Field(default=0.01, gt=0.0, le=0.1)
+        """Window of the dropout-density test: an invalid pixel is also bridged when this window
+        around it is mostly measured on one smooth surface (shiny lids lose half their pixels)."""
+        bridge_min_valid_frac: float = Field(default=0.4, ge=0.0, le=1.0)
+        """... at least this fraction of the window is valid, and the valid depths in it span less
+        than ``depth_step_m``; 1 disables the test."""
         marker_smooth_m: float = Field(default=0.006, ge=0.0, le=0.05)
         """Seeds are found on the edge map averaged over a window this wide, so sensor-noise
         speckle inside a face does not split its interior into many seeds."""
@@ -111,6 +117,10 @@ class WatershedEdges(Stage):
         v[step] = 1.0
         c[step] = 1.0
         holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px))
+        if p.bridge_min_valid_frac < 1.0:
+            holes |= dense_dropouts(capture.points[..., 2], valid,
+                                    odd_at_least_1(metres_to_px(p.bridge_window_m, fp, limit_px)),
+                                    p.bridge_min_valid_frac, p.depth_step_m)
         if holes.any():
             # a bridged hole takes the strongest edge value next to it: holes inside a face become
             # interior, a hole on a boundary stays on it
@@ -274,6 +284,48 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float)
     out[1:, :] |= sv
     out[:-1, :] |= sv
     return out
+
+
+def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_frac: float,
+                   max_range_m: float) -> np.ndarray:
+    """Invalid pixels inside a mostly measured, smooth neighbourhood: dropout speckle on a shiny or
+    dark surface (not a gap between items, whose sides differ in depth or which is mostly empty).
+
+    Parameters
+    ----------
+    z : (H, W) float32 depth, metres (NaN where invalid).
+    valid : (H, W) bool.
+    window_px : odd window size.
+    min_valid_frac : smallest valid fraction of the window.
+    max_range_m : largest depth range of the valid pixels in the window.
+
+    Returns
+    -------
+    (H, W) bool.
+    """
+    if window_px < 3:
+        return np.zeros_like(valid)
+    k = (window_px, window_px)
+    vf = valid.astype(np.float32)
+    dens = cv2.blur(vf, k, borderType=cv2.BORDER_CONSTANT)
+    # a gap between items is a line of dropouts: along it (one of four directions) the window is
+    # empty, while speckle leaves measured pixels in every direction
+    for line in _line_kernels(window_px):
+        dens = np.minimum(dens, 2.0 * cv2.filter2D(vf, -1, line, borderType=cv2.BORDER_CONSTANT))
+    kernel = np.ones(k, np.uint8)
+    zmax = cv2.dilate(np.where(valid, z, -np.inf).astype(np.float32), kernel)
+    zmin = cv2.erode(np.where(valid, z, np.inf).astype(np.float32), kernel)
+    with np.errstate(invalid="ignore"):
+        return ~valid & (dens >= min_valid_frac) & ((zmax - zmin) <= max_range_m)
+
+
+@lru_cache(maxsize=8)
+def _line_kernels(n: int) -> tuple[np.ndarray, ...]:
+    """Four normalised n-pixel line kernels: horizontal, vertical and the two diagonals."""
+    h = np.zeros((n, n), np.float32)
+    h[n // 2, :] = 1.0 / n
+    d = np.eye(n, dtype=np.float32) / n
+    return h, h.T.copy(), d, np.fliplr(d).copy()
 
 
 def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
