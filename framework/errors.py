@@ -21,9 +21,9 @@ class CaptureError(DepalError):
     def __init__(self, path: str | Path, message: str, field: str | None = None) -> None:
         self.path = str(path)
         self.field = field
-        self.detail = message
+        self.detail = one_line(message)
         where = f"{self.path}: {field}: " if field else f"{self.path}: "
-        super().__init__(where + message)
+        super().__init__(where + self.detail)
 
 
 class ConfigError(DepalError):
@@ -32,13 +32,13 @@ class ConfigError(DepalError):
     def __init__(self, message: str, path: str | Path | None = None, location: str | None = None) -> None:
         self.path = str(path) if path is not None else None
         self.location = location
-        self.detail = message
+        self.detail = one_line(message)
         prefix = ""
         if self.path:
             prefix += f"{self.path}: "
         if location:
             prefix += f"{location}: "
-        super().__init__(prefix + message)
+        super().__init__(prefix + self.detail)
 
 
 class PluginError(DepalError):

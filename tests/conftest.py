@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import HealthCheck, settings
 
 TESTS = Path(__file__).parent
 if str(TESTS) not in sys.path:
@@ -55,3 +57,17 @@ def two_box_scene():
     capture = sb.render(scene, sb.camera(240, 192, fx=250.0))
     gt = [sb.box_gt(f"item-{i}", b, scene.camera_height_m) for i, b in enumerate(scene.boxes)]
     return capture, gt
+
+
+# Hypothesis profiles of the fuzz tests (tests/test_fuzz_*.py): deterministic (derandomized, no
+# example database) so CI is repeatable. "default": a few hundred cases in the normal run;
+# "long": thousands, opt-in with  DEPAL_FUZZ=long .venv/bin/pytest tests/test_fuzz_capture.py tests/test_fuzz_config.py
+FUZZ_PROFILE = os.environ.get("DEPAL_FUZZ", "default")
+_FUZZ_COMMON = {"deadline": None, "derandomize": True, "database": None, "print_blob": True,
+                "suppress_health_check": [HealthCheck.too_slow, HealthCheck.data_too_large,
+                                          HealthCheck.function_scoped_fixture]}
+settings.register_profile("default", max_examples=25, **_FUZZ_COMMON)
+settings.register_profile("long", max_examples=1000, **_FUZZ_COMMON)
+if FUZZ_PROFILE not in ("default", "long"):
+    raise pytest.UsageError(f"DEPAL_FUZZ must be 'default' or 'long', got {FUZZ_PROFILE!r}")
+settings.load_profile(FUZZ_PROFILE)
