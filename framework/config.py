@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from framework.errors import ConfigError
+from framework.errors import ConfigError, short_repr
 from framework.registry import did_you_mean
 
 MAX_ALIASES = 64
@@ -215,6 +215,8 @@ def parse_yaml(text: str, path: str) -> dict[str, Any]:
         raise ConfigError(f"YAML error: {exc}", path) from None
     except RecursionError:
         raise ConfigError("YAML nesting is too deep", path) from None
+    except ValueError as exc:  # e.g. an integer literal beyond Python's 4300-digit limit
+        raise ConfigError(f"YAML error: {str(exc)[:200]}", path) from None
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -222,7 +224,7 @@ def parse_yaml(text: str, path: str) -> dict[str, Any]:
     _check_depth(data, path)
     for key in data:
         if not isinstance(key, str):
-            raise ConfigError(f"key {key!r} must be a string", path)
+            raise ConfigError(f"key {short_repr(key)} must be a string", path)
     return data
 
 
@@ -314,7 +316,7 @@ def validate(merged: dict[str, Any], files: tuple[str, ...],
         if err["type"] == "extra_forbidden":
             *parent, bad = loc
             allowed = _allowed_keys(tuple(parent))
-            msg = f"unknown key {bad!r}{did_you_mean(str(bad), allowed)}"
+            msg = f"unknown key {short_repr(bad)}{did_you_mean(str(bad), allowed)}"
             if allowed:
                 msg += f"; allowed: {', '.join(allowed)}"
         elif err["type"] == "missing":

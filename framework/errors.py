@@ -11,6 +11,15 @@ def one_line(text: str) -> str:
     return " ".join(part.strip() for part in str(text).splitlines() if part.strip())
 
 
+def short_repr(value: object, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, so an error message stays one short line."""
+    try:
+        text = repr(value)
+    except ValueError:  # an integer too long to print
+        text = f"<{type(value).__name__} too long to print>"
+    return one_line(text if len(text) <= limit else text[:limit - 3] + "...")
+
+
 class DepalError(Exception):
     """Base of every error depal reports to a user (bad input, bad config, broken plugin)."""
 

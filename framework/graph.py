@@ -10,7 +10,7 @@ from typing import Any
 from pydantic import ValidationError
 
 from framework.config import LoadedConfig, StageSpec, format_loc
-from framework.errors import ConfigError, PluginError, UnknownPluginError
+from framework.errors import ConfigError, PluginError, UnknownPluginError, short_repr
 from framework.registry import StageRegistry, did_you_mean
 from framework.stages import CLASSIFIER, GROUPER, POSE, PROTOCOL_OF, SEGMENTER
 
@@ -53,7 +53,7 @@ def build_stage(kind: str, spec: StageSpec, loc: tuple[str, ...], loaded: Loaded
             msg = (f"unknown param {bad!r} for {kind} plugin {spec.plugin!r}{did_you_mean(bad, fields)}; "
                    f"params: {', '.join(fields) or 'none'}")
         else:
-            msg = f"{err['msg']} (got {err.get('input')!r})"
+            msg = f"{err['msg']} (got {short_repr(err.get('input'))})"
         more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
         raise ConfigError(msg + more, loaded.file_for(ploc), format_loc(ploc)) from None
     try:

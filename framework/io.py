@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from framework.errors import CaptureError, OutputExistsError
+from framework.errors import CaptureError, OutputExistsError, short_repr
 from framework.types import ITEM_KINDS, Camera, Capture, GroundTruthItem, Item, Result
 
 CAPTURE_FORMAT = "depal.capture/1"
@@ -74,6 +74,8 @@ def read_json(path: Path) -> dict[str, Any]:
         raise CaptureError(path, f"invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
     except RecursionError:
         raise CaptureError(path, "invalid JSON: nesting is too deep") from None
+    except ValueError as exc:  # e.g. an integer literal beyond Python's 4300-digit limit
+        raise CaptureError(path, f"invalid JSON: {str(exc)[:200]}") from None
     if not isinstance(data, dict):
         raise CaptureError(path, "top level must be a JSON object")
     return data
@@ -88,7 +90,7 @@ def _require(data: dict[str, Any], key: str, path: Path, prefix: str = "") -> An
 
 def _number(value: Any, path: Path, field: str, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise CaptureError(path, f"must be a number, got {_short(value)}", field)
+        raise CaptureError(path, f"must be a number, got {short_repr(value)}", field)
     if isinstance(value, int) and abs(value) > 1e300:  # math.isfinite would overflow
         raise CaptureError(path, f"must be a finite number, got an integer of {value.bit_length()} bits", field)
     if not math.isfinite(value):
@@ -98,18 +100,9 @@ def _number(value: Any, path: Path, field: str, positive: bool = False) -> float
     return float(value)
 
 
-def _short(value: Any, limit: int = 60) -> str:
-    """``repr(value)`` cut to ``limit`` characters, so an error stays one short line."""
-    try:
-        text = repr(value)
-    except ValueError:  # an integer too long to print
-        text = f"<{type(value).__name__} too long to print>"
-    return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
 def _int(value: Any, path: Path, field: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise CaptureError(path, f"must be a positive integer, got {_short(value)}", field)
+        raise CaptureError(path, f"must be a positive integer, got {short_repr(value)}", field)
     return int(value)
 
 
@@ -120,7 +113,7 @@ def parse_camera(data: Any, path: Path, field: str = "camera") -> Camera:
     allowed = {"width", "height", "fx", "fy", "cx", "cy"}
     extra = set(data) - allowed
     if extra:
-        raise CaptureError(path, f"unknown field(s) {', '.join(sorted(extra))}", field)
+        raise CaptureError(path, f"unknown field(s) {', '.join(short_repr(k, 30) for k in sorted(extra)[:5])}", field)
     w = _int(_require(data, "width", path, field + "."), path, field + ".width")
     h = _int(_require(data, "height", path, field + "."), path, field + ".height")
     fx = _number(_require(data, "fx", path, field + "."), path, field + ".fx", positive=True)
@@ -178,7 +171,7 @@ def _read_npy(path: Path, field: str) -> np.ndarray:
         # header claiming a huge array (or a truncated file) is an error, not an allocation
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError, EOFError, OverflowError) as exc:
-        raise CaptureError(path, f"not a readable .npy array: {_short(str(exc), 160)}", field) from None
+        raise CaptureError(path, f"not a readable .npy array: {str(exc)[:160]}", field) from None
     if not isinstance(arr, np.ndarray):
         if hasattr(arr, "close"):
             arr.close()
@@ -224,11 +217,11 @@ def load_capture(scene_dir: str | Path) -> Capture:
     meta = read_json(meta_path)
     fmt = _require(meta, "format", meta_path)
     if fmt != CAPTURE_FORMAT:
-        raise CaptureError(meta_path, f"must be {CAPTURE_FORMAT!r}, got {fmt!r}", "format")
+        raise CaptureError(meta_path, f"must be {CAPTURE_FORMAT!r}, got {short_repr(fmt)}", "format")
     allowed = {"format", "camera", "intensity", "points", "depth", "sensor"}
     extra = set(meta) - allowed
     if extra:
-        raise CaptureError(meta_path, f"unknown field(s) {', '.join(sorted(extra))}")
+        raise CaptureError(meta_path, f"unknown field(s) {', '.join(short_repr(k, 30) for k in sorted(extra)[:5])}")
     cam = parse_camera(_require(meta, "camera", meta_path), meta_path)
     if "sensor" in meta and not isinstance(meta["sensor"], str):
         raise CaptureError(meta_path, "must be a string", "sensor")
@@ -313,7 +306,7 @@ def load_gt(path: str | Path) -> list[GroundTruthItem]:
     data = read_json(path)
     fmt = _require(data, "format", path)
     if fmt != GT_FORMAT:
-        raise CaptureError(path, f"must be {GT_FORMAT!r}, got {fmt!r}", "format")
+        raise CaptureError(path, f"must be {GT_FORMAT!r}, got {short_repr(fmt)}", "format")
     raw_items = _require(data, "items", path)
     if not isinstance(raw_items, list):
         raise CaptureError(path, "must be a list", "items")
@@ -325,14 +318,14 @@ def load_gt(path: str | Path) -> list[GroundTruthItem]:
             raise CaptureError(path, "must be an object", f)
         item_id = _require(raw, "id", path, f + ".")
         if not isinstance(item_id, str) or item_id in seen:
-            raise CaptureError(path, f"must be a unique string, got {item_id!r}", f + ".id")
+            raise CaptureError(path, f"must be a unique string, got {short_repr(item_id)}", f + ".id")
         seen.add(item_id)
         category = _require(raw, "category", path, f + ".")
         if not isinstance(category, str) or not category:
             raise CaptureError(path, "must be a non-empty string", f + ".category")
         kind = _require(raw, "kind", path, f + ".")
         if kind not in ITEM_KINDS:
-            raise CaptureError(path, f"must be one of {', '.join(ITEM_KINDS)}, got {kind!r}", f + ".kind")
+            raise CaptureError(path, f"must be one of {', '.join(ITEM_KINDS)}, got {short_repr(kind)}", f + ".kind")
         pose = _pose(_require(raw, "pose", path, f + "."), path, f + ".pose")
         size = _size(_require(raw, "size", path, f + "."), path, f + ".size", (3,))
         if size[0] < size[1] - 1e-9:
@@ -384,7 +377,7 @@ def load_result(path: str | Path) -> Result:
     data = read_json(path)
     fmt = _require(data, "format", path)
     if fmt != RESULT_FORMAT:
-        raise CaptureError(path, f"must be {RESULT_FORMAT!r}, got {fmt!r}", "format")
+        raise CaptureError(path, f"must be {RESULT_FORMAT!r}, got {short_repr(fmt)}", "format")
     raw_items = _require(data, "items", path)
     if not isinstance(raw_items, list):
         raise CaptureError(path, "must be a list", "items")
@@ -395,7 +388,7 @@ def load_result(path: str | Path) -> Result:
             raise CaptureError(path, "must be an object", f)
         kind = _require(raw, "kind", path, f + ".")
         if kind not in ITEM_KINDS:
-            raise CaptureError(path, f"must be one of {', '.join(ITEM_KINDS)}, got {kind!r}", f + ".kind")
+            raise CaptureError(path, f"must be one of {', '.join(ITEM_KINDS)}, got {short_repr(kind)}", f + ".kind")
         pose = _pose(_require(raw, "pose", path, f + "."), path, f + ".pose")
         size = _size(_require(raw, "size", path, f + "."), path, f + ".size", (2, 3))
         score = _number(raw.get("score", 1.0), path, f + ".score")

@@ -294,3 +294,31 @@ def test_seed_beyond_a_c_int_is_a_config_error(write_yaml, capsys, tmp_path):
     path = write_yaml("big_seed.yaml", text)
     err = one_line_error(capsys, ["config", "check", str(path)])
     assert "big_seed.yaml" in err and "seed" in err and "2147483647" in err
+
+
+def test_integer_literals_beyond_pythons_digit_limit(tmp_path, write_yaml):
+    """A 5000-digit integer made json/yaml raise a bare ValueError (int max str digits)."""
+    d = write_capture_dir(tmp_path / "s")
+    (d / "capture.json").write_text('{"format": "depal.capture/1", "camera": {"fx": ' + "1" * 5000 + "}}")
+    with pytest.raises(CaptureError, match="capture.json: invalid JSON: Exceeds the limit"):
+        load_capture(d)
+    with pytest.raises(ConfigError, match="big.yaml: YAML error: Exceeds the limit"):
+        load_config(write_yaml("big.yaml", "seed: " + "1" * 5000 + "\n"))
+
+
+def test_errors_quote_bad_values_shortly(tmp_path, write_yaml):
+    d = write_capture_dir(tmp_path / "s", meta={"format": "x" * 5000, "y" * 3000: 1})
+    with pytest.raises(CaptureError) as info:
+        load_capture(d)
+    assert len(str(info.value)) < 300 and "format" in str(info.value)
+    path = write_yaml("p.yaml", DEFAULT_CONFIG.read_text().replace("alpha: 0.25", "alpha: " + "9" * 4000))
+    with pytest.raises(ConfigError) as info:
+        Engine.from_file(path)
+    msg = str(info.value)
+    assert "segmenter.params.alpha" in msg and len(msg) < 300 and "\n" not in msg
+
+
+def test_yaml_reader_error_is_one_line(write_yaml):
+    with pytest.raises(ConfigError) as info:
+        load_config(write_yaml("nul.yaml", "seed: 1\x00\n"))
+    assert "nul.yaml" in str(info.value) and "\n" not in str(info.value)
