@@ -6,10 +6,11 @@ engine, notes the start-up high-water mark, then runs the capture twice, each ti
 resetting the mark to the current RSS where the OS allows (Linux ``clear_refs``): the first
 run of a process (lazy initialisation included, as a cell sees after a restart) and a second,
 steady one. It prints one JSON line: ``startup_peak_rss_mib``, ``first_run_peak_rss_mib``,
-``first_run_increase_mib``, ``rss_before_run_mib``, ``rss_peak_mib`` (``getrusage`` high-water
-mark after the second run), ``run_increase_mib``, ``peak_reset`` (False: the peaks may be the
-start-up one), ``total_ms`` (second run), ``items``, ``width``, ``height``. :func:`probe` starts
-it and parses that line.
+``first_run_increase_mib``, ``rss_before_run_mib``, ``rss_peak_mib`` (the process's own
+high-water mark after the second run: Linux VmHWM, the figure ``getrusage`` gives for the
+process's address space; ``getrusage`` itself would include the parent's mark at the fork),
+``run_increase_mib``, ``peak_reset`` (False: the peaks may be the start-up one), ``total_ms``
+(second run), ``items``, ``width``, ``height``. :func:`probe` starts it and parses that line.
 """
 
 from __future__ import annotations
@@ -42,23 +43,23 @@ def probe(capture: Capture, config: Path, timeout_s: float = 1800.0) -> dict[str
 
 def _measured_run(engine: Any, capture: Capture, startup: float) -> tuple[float, float, bool, Any]:
     """(RSS before, RSS high-water mark after, whether the mark was reset, result) of one run."""
-    from framework.bench.timing import current_rss_mib, fresh, peak_rss_mib, reset_peak_rss
+    from framework.bench.timing import current_rss_mib, fresh, own_peak_rss_mib, reset_peak_rss
 
     reset = reset_peak_rss()
     before = current_rss_mib() if reset else None
     result = engine.run(fresh(capture))
-    return (before if before is not None else startup), peak_rss_mib(), reset, result
+    return (before if before is not None else startup), own_peak_rss_mib(), reset, result
 
 
 def main(argv: list[str]) -> int:
-    from framework.bench.timing import peak_rss_mib
+    from framework.bench.timing import own_peak_rss_mib
     from framework.engine import Engine
     from framework.io import load_capture
 
     scene_dir, config = argv
     engine = Engine.from_file(config)
     capture = load_capture(scene_dir)
-    startup = peak_rss_mib()
+    startup = own_peak_rss_mib()
     first_before, first_peak, reset, _ = _measured_run(engine, capture, startup)
     before, peak, reset2, result = _measured_run(engine, capture, startup)
     print(json.dumps({"startup_peak_rss_mib": round(startup, 1),

@@ -5,7 +5,7 @@ JSON (``depal bench --json OUT``, format ``depal.bench/1``; times in ms, memory 
 
 - ``format``, ``elapsed_s``, ``config``, ``seed``, ``repeats``, ``warmup_runs_per_scene``
 - ``machine``: ``nproc``, ``platform``, ``machine``, ``python``, ``numpy``, ``open3d``, ``opencv``,
-  ``rerun``, ``depal``, ``date_utc``
+  ``rerun``, ``depal``, ``date_utc``, ``loadavg_1min`` (at the start; ``loadavg_1min_end`` at the end)
 - ``scenes``: ``source``, ``count``, ``names``, ``resolutions``
 - ``pipeline``: ``runs_per_mode``; ``modes`` -> ``off`` | ``recorder_disabled`` | ``recording``
   -> ``stages`` (segment, classify, group, pose, total from ``Result.timing_ms``; ``wall``; with
@@ -53,7 +53,15 @@ def machine_info() -> dict[str, Any]:
     return {"nproc": nproc, "platform": platform.platform(), "machine": platform.machine(),
             "python": sys.version.split()[0], "numpy": np.__version__, "open3d": o3d.__version__,
             "opencv": cv2.__version__, "rerun": rr.__version__, "depal": __version__,
-            "date_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
+            "date_utc": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"), "loadavg_1min": load_average()}
+
+
+def load_average() -> float | None:
+    """The 1-minute load average (other processes competing for the CPUs), where known."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except (AttributeError, OSError):
+        return None
 
 
 def write_bench_json(path: str | Path, doc: dict[str, Any], overwrite: bool = False) -> Path:
@@ -145,5 +153,6 @@ def format_text(doc: dict[str, Any]) -> str:
     it = sw["items"]
     out += ["", f"item sweep (at {'x'.join(map(str, it['resolution']))})"]
     out += _sweep_lines(it["points"], "items")
-    out.append(f"\n(benchmark took {doc['elapsed_s']:.0f} s)")
+    out.append(f"\n(benchmark took {doc['elapsed_s']:.0f} s; 1-min load average {m.get('loadavg_1min')} at the "
+               f"start, {m.get('loadavg_1min_end')} at the end on {m['nproc']} CPU(s))")
     return "\n".join(line for line in out)

@@ -13,7 +13,7 @@ from typing import Any
 
 from framework.bench.memprobe import probe
 from framework.bench.peer import PEER_NAME, PEER_TIMING_KEYS, Open3DBaseline, PeerParams
-from framework.bench.report import BENCH_FORMAT, machine_info
+from framework.bench.report import BENCH_FORMAT, load_average, machine_info
 from framework.bench.scenes import BenchScene, bench_layout, dataset_scenes, random_scenes, render_layout_data
 from framework.bench.timing import (
     MODE_DISABLED,
@@ -137,6 +137,7 @@ class Bench:
         doc["sweeps"] = self._sweeps()
         doc["memory"]["process_peak_rss_mib"] = round(peak_rss_mib(), 1)
         doc["elapsed_s"] = round(time.perf_counter() - t_start, 1)
+        doc["machine"]["loadavg_1min_end"] = load_average()
         return doc
 
     def _pipeline(self, runs: SceneRuns, modes: Sequence[str], rrd: list[int]) -> dict[str, Any]:

@@ -186,16 +186,28 @@ def peak_rss_mib() -> float:
     return rss / 2**20 if sys.platform == "darwin" else rss / 1024.0
 
 
-def current_rss_mib() -> float | None:
-    """This process's current resident set in MiB (Linux ``/proc/self/status``), else None."""
+def _proc_status_mib(field_name: str) -> float | None:
     try:
         with open("/proc/self/status", encoding="ascii") as fh:
             for line in fh:
-                if line.startswith("VmRSS:"):
+                if line.startswith(field_name + ":"):
                     return int(line.split()[1]) / 1024.0
     except OSError:
         return None
     return None
+
+
+def current_rss_mib() -> float | None:
+    """This process's current resident set in MiB (Linux ``/proc/self/status`` VmRSS), else None."""
+    return _proc_status_mib("VmRSS")
+
+
+def own_peak_rss_mib() -> float:
+    """The high-water mark of this process's own address space (Linux VmHWM, which
+    :func:`reset_peak_rss` resets), else ``getrusage``'s. ``getrusage`` in a child also keeps
+    the parent's mark from the moment of the fork, so a child measures itself with this."""
+    hwm = _proc_status_mib("VmHWM")
+    return hwm if hwm is not None else peak_rss_mib()
 
 
 def reset_peak_rss() -> bool:
