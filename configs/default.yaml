@@ -30,7 +30,8 @@ routes:
       plugin: surface_graph
       params:
         link_distance_m: 0.15    # tops closer than this are linked
-        tolerance_rel: 0.1       # cut edges more than 10% off the component's median spacing
+        tolerance_rel: 0.05      # cut edges more than 5% (at least 4 mm) off the median spacing
+        min_pack_products: 3     # fewer linked tops are film or a broken pack, not a pickable pack
     pose: {plugin: plane_ransac}
   noise: drop                    # small regions without a circle (film fragments)
   support: drop                  # floor and pallet deck: never offered as items
