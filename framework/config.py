@@ -161,8 +161,8 @@ def dump_yaml(data: dict[str, Any]) -> str:
 
 
 def format_loc(loc: tuple[Any, ...]) -> str:
-    """Dotted path of a pydantic error location."""
-    return ".".join(str(p) for p in loc) or "<top>"
+    """Dotted path of a pydantic error location (keys that are empty or not printable quoted)."""
+    return ".".join(str(p) if str(p).isprintable() and str(p) else short_repr(str(p)) for p in loc) or "<top>"
 
 
 def _check_depth(node: Any, path: str, depth: int = 0) -> None:

@@ -16,7 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from framework.errors import CaptureError, OutputExistsError, short_repr
+from framework.errors import CaptureError, OutputExistsError, one_line, short_repr
 from framework.types import ITEM_KINDS, Camera, Capture, GroundTruthItem, Item, Result
 
 CAPTURE_FORMAT = "depal.capture/1"
@@ -157,7 +157,10 @@ def _size(value: Any, path: Path, field: str, lengths: tuple[int, ...]) -> tuple
 def _read_png(path: Path, field: str) -> np.ndarray:
     if not path.is_file():
         raise CaptureError(path, "file not found", field)
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    try:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except cv2.error as exc:
+        raise CaptureError(path, f"not a readable image: {one_line(str(exc))[:160]}", field) from None
     if img is None:
         raise CaptureError(path, "not a readable PNG image (corrupt or wrong format)", field)
     return img
@@ -170,8 +173,8 @@ def _read_npy(path: Path, field: str) -> np.ndarray:
         # memory-mapped: the header's dtype and shape are checked before any data is read, so a
         # header claiming a huge array (or a truncated file) is an error, not an allocation
         arr = np.load(path, mmap_mode="r", allow_pickle=False)
-    except (ValueError, OSError, EOFError, OverflowError) as exc:
-        raise CaptureError(path, f"not a readable .npy array: {str(exc)[:160]}", field) from None
+    except Exception as exc:  # a corrupt header raises ValueError, SyntaxError, TokenError, ...
+        raise CaptureError(path, f"not a readable .npy array: {one_line(str(exc))[:160]}", field) from None
     if not isinstance(arr, np.ndarray):
         if hasattr(arr, "close"):
             arr.close()
@@ -181,6 +184,8 @@ def _read_npy(path: Path, field: str) -> np.ndarray:
 
 def intensity_to_float(img: np.ndarray, path: Path) -> np.ndarray:
     """8/16-bit grey or colour (BGR/BGRA) PNG data to float32 grey in [0, 1]."""
+    if img.dtype not in (np.uint8, np.uint16):  # checked first: cvtColor refuses other depths
+        raise CaptureError(path, f"must be 8- or 16-bit, got {img.dtype}", "intensity")
     if img.ndim == 3:
         if img.shape[2] == 4:
             img = cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from framework.commands.common import DEFAULT_CONFIG
 from framework.config import LoadedConfig, load_config
 from framework.engine import Engine
-from framework.errors import ConfigError, DepalError
+from framework.errors import ConfigError, DepalError, PluginError
 from framework.graph import build_stage
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.stages import CLASSIFIER, GROUPER, POSE, SEGMENTER
@@ -229,6 +229,8 @@ def test_fuzz_plugin_params(kind, name, data):
             build_stage(kind, StageSpec(plugin=name, params=params), ("source",), LOADED_DEFAULT, REGISTRY, 0)
         except ConfigError as exc:
             assert "source.params" in str(exc) and "\n" not in str(exc)
+        except PluginError as exc:  # valid params the plugin refuses when built (e.g. a missing file)
+            assert repr(name) in str(exc) and "\n" not in str(exc)
         return
     with tempfile.TemporaryDirectory() as tmp:
         path = write(Path(tmp), "params.yaml", yaml.safe_dump(_config_with(kind, name, params), sort_keys=False))

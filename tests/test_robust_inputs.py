@@ -322,3 +322,32 @@ def test_yaml_reader_error_is_one_line(write_yaml):
     with pytest.raises(ConfigError) as info:
         load_config(write_yaml("nul.yaml", "seed: 1\x00\n"))
     assert "nul.yaml" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_int8_colour_tiff_as_intensity_is_a_capture_error(tmp_path):
+    """cv2.cvtColor raised cv2.error on an int8 3-channel image (fuzzing the image files)."""
+    d = write_capture_dir(tmp_path / "s")
+    ok, buf = cv2.imencode(".tiff", np.zeros((H, W, 3), np.int8))
+    assert ok
+    (d / "intensity.png").write_bytes(buf.tobytes())
+    with pytest.raises(CaptureError, match="intensity.png: intensity: must be 8- or 16-bit, got int8"):
+        load_capture(d)
+
+
+def test_npy_with_an_unparseable_header_is_a_capture_error(tmp_path):
+    """np.load raised SyntaxError / tokenize.TokenError on a header with a flipped byte."""
+    d = write_capture_dir(tmp_path / "s")
+    data = bytearray((d / "points.npy").read_bytes())
+    data[data.index(b"}")] = ord("[")  # the header dict is never closed
+    (d / "points.npy").write_bytes(bytes(data))
+    with pytest.raises(CaptureError, match="points.npy: points: not a readable .npy array"):
+        load_capture(d)
+
+
+def test_unknown_param_with_a_newline_in_its_name_is_one_line(write_yaml):
+    """The dotted path carried the raw key, so the one-line error had a line break."""
+    text = DEFAULT_CONFIG.read_text().replace("    alpha: 0.25", '    "bad\\nkey": 1\n    alpha: 0.25')
+    with pytest.raises(ConfigError) as info:
+        Engine.from_file(write_yaml("nl.yaml", text))
+    msg = str(info.value)
+    assert "\n" not in msg and "segmenter.params.'bad\\nkey'" in msg and "unknown param" in msg
