@@ -306,3 +306,32 @@ def test_npy_header_claiming_a_huge_array_is_not_allocated(base_dir, tmp_path):
     (tmp_path / "capture.json").write_text(json.dumps(VALID_META))
     (tmp_path / "points.npy").write_bytes(buf.getvalue() + b"\0" * 64)
     assert load_or_error(tmp_path) is None
+
+
+@given(h=st.integers(1, 20), w=st.integers(1, 24), log_fx=st.floats(-3.0, 7.0), log_ratio=st.floats(-1.0, 1.0),
+       cx=st.floats(-1e4, 1e4), cy=st.floats(-1e4, 1e4), log_z=st.floats(-4.0, 2.9),
+       scene=st.sampled_from(["flat", "box", "random", "steps", "tilted"]), nan_frac=st.floats(0.0, 1.0),
+       seed=st.integers(0, 2**16))
+def test_fuzz_default_pipeline_extreme_intrinsics_and_depths(default_engine, h, w, log_fx, log_ratio, cx, cy, log_z,
+                                                             scene, nan_frac, seed):
+    """Any accepted camera (focal lengths 1e-3..1e7 px, off-image principal points) and depths from
+    0.1 mm to 800 m: the default pipeline returns a valid result."""
+    rng = np.random.default_rng(seed)
+    fx = 10.0 ** log_fx
+    fy = min(max(fx * 10.0 ** log_ratio, 1e-3), 1e7)
+    cam = Camera(width=w, height=h, fx=fx, fy=fy, cx=cx, cy=cy)
+    depth = (_scene_depth(scene, h, w, rng) / 2.6 * 10.0 ** log_z).astype(np.float32)
+    depth[rng.random((h, w)) < nan_frac] = np.nan
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp) / "extreme"
+        d.mkdir()
+        cv2.imwrite(str(d / "intensity.png"), (rng.random((h, w)) * 255).astype(np.uint8))
+        np.save(d / "depth.npy", depth)
+        meta = {"format": "depal.capture/1", "camera": cam.to_json(), "intensity": "intensity.png",
+                "depth": "depth.npy"}
+        (d / "capture.json").write_text(json.dumps(meta))
+        cap = load_capture(d)
+        check_capture(cap)
+        result = default_engine.run(cap)
+        for it in result.items:
+            assert np.isfinite(it.pose).all() and all(np.isfinite(s) and s > 0 for s in it.size)
