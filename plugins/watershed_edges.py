@@ -315,7 +315,7 @@ def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_f
     kernel = np.ones(k, np.uint8)
     zmax = cv2.dilate(np.where(valid, z, -np.inf).astype(np.float32), kernel)
     zmin = cv2.erode(np.where(valid, z, np.inf).astype(np.float32), kernel)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # ranges of +-FLT_MAX borders
         return ~valid & (dens >= min_valid_frac) & ((zmax - zmin) <= max_range_m)
 
 
