@@ -70,6 +70,15 @@ class AreaCircle(Stage):
         product_min_lower_frac: float = Field(default=0.25, ge=0.0, le=1.0)
         """A product top stands out: at least this fraction of its border ring drops below it
         (shoulders, gaps between products); fragments lying among higher tops do not."""
+        rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
+        """Beyond the paper: a small region without a circle is still a product top when it is a
+        filled rectangle (a carton's top in a shrink-wrapped pack) with sides of at least this..."""
+        rect_max_side_m: float = Field(default=0.15, gt=0.0, le=0.5)
+        """... and at most this ..."""
+        rect_max_aspect: float = Field(default=2.5, ge=1.0, le=20.0)
+        """... no longer than this times its width ..."""
+        rect_min_fill: float = Field(default=0.7, gt=0.0, le=1.0)
+        """... filling at least this fraction of its minimum-area rectangle (1 disables it)."""
         concentric_tol_m: float = Field(default=0.006, ge=0.0, le=0.1)
         """Product tops whose circle centres are closer than this, one inside the other, merge."""
         support_ring_m: float = Field(default=0.015, gt=0.0, le=0.5)
@@ -114,25 +123,29 @@ class AreaCircle(Stage):
         support = support_mask(regions, higher, lower, p)
         up = up_direction(regions, p.support_max_tilt_deg)
         cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
-        stands_out = (cos_up >= np.cos(np.radians(p.product_max_tilt_deg))) \
-            & (np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac)
+        level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
+        stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
             elif regions.area_m2[i] >= p.box_min_area_m2:
                 labels[i] = BOX
-            elif not stands_out[i]:
-                continue  # a sloped or sunken fragment (bottle shoulder, film): noise
+            elif not level[i]:
+                continue  # a sloped fragment (bottle shoulder, film fold): noise
             else:
                 z = float(regions.centroid[i, 2])
                 if not np.isfinite(z) or z <= 0:
                     continue
                 rng = (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z)
                 circ = find_circle(regions, int(regions.ids[i]), rng, p.circle_edge_tol_m * f / z,
-                                   p.circle_min_edge_support, p.circle_min_coverage)
+                                   p.circle_min_edge_support, p.circle_min_coverage) if stands_out[i] else None
                 if circ is not None:
                     labels[i] = PRODUCT_TOP
                     circles[i] = circ
+                elif p.rect_min_fill < 1.0 and is_rectangular(
+                        regions, int(regions.ids[i]), (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z),
+                        p.rect_max_aspect, p.rect_min_fill):
+                    labels[i] = PRODUCT_TOP  # a carton product's square top (shrink-wrapped packs)
         new_labels = refine_product_tops(regions, labels, circles, p.concentric_tol_m * f
                                                / np.maximum(regions.centroid[:, 2], 1e-6))
         refined = Regions.from_labels(new_labels, capture, debug=regions.debug)
@@ -372,6 +385,28 @@ def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_
     return None
 
 
+def is_rectangular(regions: Regions, rid: int, side_px: tuple[float, float], max_aspect: float,
+                   min_fill: float) -> bool:
+    """Whether region ``rid`` (holes filled) is a filled rectangle with sides in ``side_px``.
+
+    Parameters
+    ----------
+    side_px : (min, max) side length in pixels at the region's depth.
+    max_aspect : largest long / short side ratio.
+    min_fill : smallest region area / minimum-area-rectangle area.
+    """
+    _, filled, _, _ = _filled_crop(regions, rid, 2)
+    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return False
+    outline = max(contours, key=cv2.contourArea)
+    (_, _), (a, b), _ = cv2.minAreaRect(outline)
+    short, long_ = sorted((a + 1.0, b + 1.0))  # outline runs through the border pixel centres
+    if not (side_px[0] <= short and long_ <= side_px[1] and long_ <= max_aspect * short):
+        return False
+    return float(np.count_nonzero(filled)) / (short * long_) >= min_fill
+
+
 def refine_product_tops(regions: Regions, labels: list[str], circles: np.ndarray,
                         concentric_px: np.ndarray) -> np.ndarray:
     """Keep only the in-circle pixels of product tops; merge concentric product tops.
@@ -392,8 +427,8 @@ def refine_product_tops(regions: Regions, labels: list[str], circles: np.ndarray
     """
     new = regions.labels.copy()
     h, w = new.shape
-    prod = np.array([lab == PRODUCT_TOP for lab in labels], bool)
-    order = np.nonzero(prod)[0]
+    prod = np.array([lab == PRODUCT_TOP for lab in labels], bool) & np.isfinite(circles[:, 2])
+    order = np.nonzero(prod)[0]  # rectangular product tops (no circle) are kept whole
     # inner circles into outer ones: larger radius first
     order = order[np.argsort(-circles[order, 2], kind="stable")]
     owner = {int(i): int(i) for i in order}
