@@ -159,3 +159,21 @@ def test_params_are_validated():
         AreaCircle.Params(box_min_area_m2=0.0)
     with pytest.raises(ValidationError):
         AreaCircle.Params(support_higher_frac=1.5)
+
+
+def test_square_carton_tops_of_a_pack_are_product_tops_and_thin_strips_are_not():
+    """Beyond the paper: a 2x3 pack of 50 mm carton tops (flat squares, 2 mm seams) is a set of
+    product tops although no circle fits them; a 100 x 8 mm strip (film fold) stays noise."""
+    cartons = [sb.BoxTop(0.1 + 0.052 * j, -0.05 + 0.052 * i, 0.05, 0.05, 0.25) for i in range(2) for j in range(3)]
+    strip = [sb.BoxTop(-0.15, 0.0, 0.1, 0.008, 0.25)]
+    scene = sb.Scene(boxes=cartons + strip)
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)
+    regions = Regions.from_labels(truth, cap)
+    cls = AreaCircle().classify(cap, regions)
+    by_id = {int(r): lab for r, lab in zip(cls.regions.ids, cls.labels, strict=True)}
+    assert [by_id[k] for k in range(1, 7)] == ["product_top"] * 6
+    assert by_id[7] == "noise"
+    # kept whole (no circle to cut them to): each keeps its full metric area
+    areas = cls.regions.area_m2[[cls.regions.index_of[k] for k in range(1, 7)]]
+    np.testing.assert_allclose(areas, 0.05 * 0.05, rtol=0.12)
