@@ -43,7 +43,8 @@ def masked_box_filter(values: np.ndarray, valid: np.ndarray, ksize: int) -> np.n
     ksize : odd window size in pixels.
     """
     weight = valid.astype(np.float32)
-    filled = np.where(valid[..., None] if values.ndim == 3 else valid, values, 0).astype(np.float32)
+    filled = np.where(valid[..., None] if values.ndim == 3 else valid, values, np.float32(0)).astype(
+        np.float32, copy=False)
     kernel = (ksize, ksize)
     num = cv2.boxFilter(filled, -1, kernel, normalize=False, borderType=cv2.BORDER_CONSTANT)
     den = cv2.boxFilter(weight, -1, kernel, normalize=False, borderType=cv2.BORDER_CONSTANT)
@@ -71,23 +72,22 @@ def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5) -
     """
     smooth = masked_box_filter(points, valid, ksize)
     known = np.isfinite(smooth[..., 2])
-    filled = np.where(known[..., None], smooth, 0).astype(np.float32)
-    du = cv2.Sobel(filled, cv2.CV_32F, 1, 0, ksize=3)
-    dv = cv2.Sobel(filled, cv2.CV_32F, 0, 1, ksize=3)
-    ux, uy, uz = du[..., 0], du[..., 1], du[..., 2]
-    vx, vy, vz = dv[..., 0], dv[..., 1], dv[..., 2]
-    n = np.empty_like(points, dtype=np.float32)
-    n[..., 0] = uy * vz - uz * vy
-    n[..., 1] = uz * vx - ux * vz
-    n[..., 2] = ux * vy - uy * vx
-    norm = np.sqrt(channel_sum(n * n))
+    smooth[~known] = 0.0
+    du = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)
+    dv = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
+    ux, uy, uz = cv2.split(du)
+    vx, vy, vz = cv2.split(dv)
+    px, py, pz = cv2.split(smooth)
+    nx = uy * vz - uz * vy
+    ny = uz * vx - ux * vz
+    nz = ux * vy - uy * vx
+    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
     # orient towards the camera (n . p < 0) and normalise in one scale factor
-    facing = channel_sum(n * filled)
+    facing = nx * px + ny * py + nz * pz
     with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(facing > 0, -1.0, 1.0).astype(np.float32) / norm
+        scale = np.where(facing > 0, np.float32(-1.0), np.float32(1.0)) / norm
     scale[~valid | ~known | (norm == 0)] = np.nan
-    n *= scale[..., None]
-    return n
+    return cv2.merge([nx * scale, ny * scale, nz * scale])
 
 
 def pixel_area_m2(points: np.ndarray, fx: float, fy: float) -> np.ndarray:

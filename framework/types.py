@@ -140,19 +140,18 @@ class Regions:
         ids = sorted_ids[starts].astype(np.int32)
         count = (ends - starts).astype(np.int64)
 
-        def per_region_sum(values: np.ndarray) -> np.ndarray:
-            return np.add.reduceat(values[order], starts) if ids.size else np.zeros(0)
-
-        pts = capture.points.reshape(-1, 3)
-        nrm = capture.normals.reshape(-1, 3)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cen = np.stack([per_region_sum(pts[:, k].astype(np.float64)) for k in range(3)], 1) / count[:, None] \
-                if ids.size else np.zeros((0, 3))
-            nsum = np.stack([per_region_sum(np.nan_to_num(nrm[:, k]).astype(np.float64)) for k in range(3)], 1) \
-                if ids.size else np.zeros((0, 3))
-            normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
-        proj_area = per_region_sum(capture.pixel_area_m2.ravel().astype(np.float64))
-        area = proj_area * geometry.tilt_factor(normal, cen) if ids.size else np.zeros(0)
+        pts = capture.points.reshape(-1, 3)[order].astype(np.float64)
+        nrm = np.nan_to_num(capture.normals.reshape(-1, 3)[order]).astype(np.float64)
+        area_px = capture.pixel_area_m2.reshape(-1)[order].astype(np.float64)
+        if ids.size:
+            cen = np.add.reduceat(pts, starts, axis=0) / count[:, None]
+            nsum = np.add.reduceat(nrm, starts, axis=0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
+            area = np.add.reduceat(area_px, starts) * geometry.tilt_factor(normal, cen)
+        else:
+            cen = normal = np.zeros((0, 3))
+            area = np.zeros(0)
         w = lab.shape[1]
         vv, uu = np.divmod(order, w)
         if ids.size:
