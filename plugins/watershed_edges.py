@@ -230,18 +230,17 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray
     (H, W) float32 metres; 0 wherever a needed value is invalid.
     """
     weight = valid.astype(np.float32)
-    filled = np.where(valid[..., None], points, np.float32(0)).astype(np.float32)
+    filled = np.where(valid[..., None], points, np.float32(0)).astype(np.float32, copy=False)
 
     def mean(k: int) -> np.ndarray:  # masked_box_filter sharing the filled map and weights
         num = cv2.boxFilter(filled, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
         den = cv2.boxFilter(weight, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
         return num * (1.0 / np.maximum(den, np.float32(0.5)))[..., None]
 
-    d = (mean(smooth_px) if smooth_px > 1 else filled) - mean(window_px)
-    nrm = np.nan_to_num(normals)
-    dev = np.abs(d[..., 0] * nrm[..., 0] + d[..., 1] * nrm[..., 1] + d[..., 2] * nrm[..., 2])
-    dev[~np.isfinite(normals[..., 0])] = 0.0
-    return np.where(valid & np.isfinite(dev), dev, 0.0).astype(np.float32)
+    dx, dy, dz = cv2.split((mean(smooth_px) if smooth_px > 1 else filled) - mean(window_px))
+    nx, ny, nz = cv2.split(normals)
+    dev = np.abs(dx * nx + dy * ny + dz * nz)  # NaN where the normal is unknown
+    return np.where(valid & np.isfinite(dev), dev, np.float32(0)).astype(np.float32, copy=False)
 
 
 def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float:
