@@ -117,3 +117,22 @@ def test_console_script_debug_shows_traceback(toy_env, scene_dirs, tmp_path):
     assert proc.returncode == 2 and "not a directory" in proc.stderr and "Traceback" not in proc.stderr
     proc = subprocess.run([str(exe), "--debug", *args], capture_output=True, text=True, env=env)
     assert "Traceback" in proc.stderr
+
+
+def test_run_prints_positions_in_the_pallet_frame(toy_env, scene_dirs, tmp_path, capsys):
+    dirs, _ = scene_dirs
+    cfg = dict(TOY_CONFIG)
+    # pallet frame: origin on the floor 2.8 m below the camera, z up
+    cfg["cell"] = {"pallet_from_camera": [[1, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 2.8], [0, 0, 0, 1]]}
+    path = tmp_path / "cell.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    out = tmp_path / "r.json"
+    assert main(["run", str(dirs[0]), "--config", str(path), "--out", str(out), "--frame", "pallet"]) == 0
+    text = capsys.readouterr().out
+    assert "(pallet)" in text
+    # the taller box (0.45 m) is first; its top lies 0.45 m above the floor in the pallet frame
+    first = [line for line in text.splitlines() if line.strip().startswith("0 ")][0]
+    assert first.split(",")[-1].split()[0] == "0.450"
+    # result.json stays in the camera frame
+    z = json.loads(out.read_text())["items"][0]["pose"][2][3]
+    assert abs(z - 2.35) < 0.01

@@ -24,6 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     out.add_argument("--out-dir", help="write DIR/<scene>.json for each scene")
     p.add_argument("--overwrite", action="store_true", help="replace existing result files")
     p.add_argument("--quiet", action="store_true", help="do not print the item table")
+    p.add_argument("--frame", choices=("camera", "pallet"), default="camera",
+                   help="frame of the printed positions: camera (default) or the pallet frame set by the "
+                        "config's cell.pallet_from_camera (result.json stays in the camera frame, FORMATS.md)")
     p.add_argument("--record", nargs="?", const="", default=None, metavar="FILE.rrd",
                    help="record every stage to a Rerun file (default recordings/<scene>-<UTC time>.rrd; "
                         "several scenes go into one file); the config's recording: section also turns it on")
@@ -113,7 +116,8 @@ def _run_all(args: argparse.Namespace, engine: Engine, scenes: list[Path], outs:
             print(f"depal: error: {exc}", file=sys.stderr)
             continue
         if not args.quiet:
-            print(item_table(result))
+            frame = engine.loaded.config.cell.transform() if getattr(args, "frame", "camera") == "pallet" else None
+            print(item_table(result, frame_from_camera=frame))
             print(f"  -> {out}")
     if failed:
         print(f"depal: {len(failed)} of {len(scenes)} scene(s) failed:", file=sys.stderr)
