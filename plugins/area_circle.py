@@ -28,6 +28,10 @@ Rules, in order:
    (``circle_min_coverage``), so an inscribed circle of an irregular film blob is rejected. The
    product top keeps only its pixels inside the circle. Product tops with concentric circles
    (a lid's rim and its recessed panel) are merged into the outer one.
+
+Option ``curved_min_deg`` (off by default): a box-sized region whose surface normals turn by
+more than this angle across it (:func:`normal_spread_deg`) is ``curved`` instead of ``box``: the
+mantle of a keg, drum or big roll lying on its side, for a cylinder fitter.
 """
 
 from __future__ import annotations
@@ -41,6 +45,12 @@ from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Capture, Classification, Regions
 
 BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
+CURVED = "curved"
+SPREAD_PERCENTILES = (10.0, 90.0)
+"""Percentiles of the normals' angles whose difference is a region's normal spread."""
+NORMAL_REACH_PX = 3
+"""A capture normal mixes in points this many pixels away (5x5 smoothing, then 3x3 Sobel): the
+normal spread uses only region pixels at least this far inside the region's border."""
 _N_SAMPLES = 72  # points sampled on a circle to measure outline support
 
 
@@ -100,6 +110,10 @@ class AreaCircle(Stage):
         """The ground has (almost) nothing lower around it: at most this fraction of its ring."""
         support_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
         """Roughly horizontal: normal within this angle of the camera's viewing axis."""
+        curved_min_deg: float = Field(default=0.0, ge=0.0, le=180.0)
+        """Beyond the paper, 0 = off: a box-sized region whose normals spread by more than this angle
+        (10th to 90th percentile across the direction they turn in; a lying cylinder seen from above
+        ~100 deg, a flat top a few degrees) is labelled ``curved`` (route it to a cylinder fitter)."""
 
         @model_validator(mode="after")
         def _radius_order(self) -> AreaCircle.Params:
@@ -109,7 +123,8 @@ class AreaCircle(Stage):
             return self
 
     def emitted_labels(self) -> frozenset[str]:
-        return frozenset({BOX, PRODUCT_TOP, NOISE, SUPPORT})
+        base = frozenset({BOX, PRODUCT_TOP, NOISE, SUPPORT})
+        return base | {CURVED} if self.params.curved_min_deg > 0 else base
 
     def classify(self, capture: Capture, regions: Regions) -> Classification:
         p = self.params
@@ -130,6 +145,9 @@ class AreaCircle(Stage):
                 labels[i] = SUPPORT
             elif regions.area_m2[i] >= p.box_min_area_m2:
                 labels[i] = BOX
+                if p.curved_min_deg > 0 and normal_spread_deg(capture.normals.reshape(-1, 3)[
+                        interior_pixels(regions, int(regions.ids[i]), NORMAL_REACH_PX)]) > p.curved_min_deg:
+                    labels[i] = CURVED
             elif not level[i]:
                 continue  # a sloped fragment (bottle shoulder, film fold): noise
             else:
@@ -451,6 +469,54 @@ def refine_product_tops(regions: Regions, labels: list[str], circles: np.ndarray
         if a != b:
             flat[pix[inside]] = int(regions.ids[a])
     return new
+
+
+def interior_pixels(regions: Regions, rid: int, margin_px: int) -> np.ndarray:
+    """Flat pixel indices of region ``rid`` at least ``margin_px`` inside its border (the mask
+    eroded on its bounding-box crop); all its pixels when erosion would leave none."""
+    i = regions.index_of[rid]
+    u0, v0, u1, v1 = (int(x) for x in regions.bbox[i])
+    mask = (regions.labels[v0:v1 + 1, u0:u1 + 1] == rid).astype(np.uint8)
+    k = 2 * margin_px + 1
+    inner = cv2.erode(mask, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    vv, uu = np.nonzero(inner)
+    if not vv.size:
+        return regions.pixels(rid)
+    return (vv + v0).astype(np.int64) * regions.labels.shape[1] + (uu + u0)
+
+
+def normal_spread_deg(normals: np.ndarray) -> float:
+    """How far a region's surface normals turn across it, in degrees.
+
+    Each normal's angle from the mean normal is measured in the plane of the mean normal and the
+    direction the normals vary most in (the top eigenvector of their tangential scatter: across
+    the axis for a cylinder); the spread is the difference of the ``SPREAD_PERCENTILES`` of those
+    angles, so edge pixels (smoothed normals mixing in a neighbour) do not count.
+
+    Parameters
+    ----------
+    normals : (N, 3) float unit normals; rows with NaN are ignored.
+
+    Returns
+    -------
+    Spread in degrees, >= 0; 0.0 with fewer than 3 finite normals.
+    """
+    n = np.asarray(normals, dtype=np.float64)
+    n = n[np.isfinite(n).all(axis=1)]
+    if len(n) < 3:
+        return 0.0
+    mean = n.mean(axis=0)
+    norm = float(np.linalg.norm(mean))
+    if norm < 1e-9:
+        return 180.0  # normals all around: as curved as it gets
+    mean /= norm
+    tangential = n - np.outer(n @ mean, mean)
+    _, vecs = np.linalg.eigh(tangential.T @ tangential)
+    across = vecs[:, -1] - (vecs[:, -1] @ mean) * mean
+    across /= max(float(np.linalg.norm(across)), 1e-12)
+    angle = np.degrees(np.arctan2(n @ across, n @ mean))
+    lo, hi = np.percentile(angle, SPREAD_PERCENTILES)
+    return float(hi - lo)
 
 
 @hookimpl
