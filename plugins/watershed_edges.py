@@ -86,6 +86,11 @@ class WatershedEdges(Stage):
         bridge_min_valid_frac: float = Field(default=0.4, ge=0.0, le=1.0)
         """... at least this fraction of the window is valid, and the valid depths in it span less
         than ``depth_step_m``; 1 disables the test."""
+        work_pixel_m: float = Field(default=0.0, ge=0.0, le=0.02)
+        """Segment at a working resolution whose pixels span about this many metres: a capture
+        with finer pixels is subsampled by a whole stride first (e.g. 1.4 mm pixels at 2.5 mm ->
+        stride 2, a quarter of the work) and the labels carried back to every pixel. 0 = always
+        full resolution."""
         marker_smooth_m: float = Field(default=0.006, ge=0.0, le=0.05)
         """Seeds are found on the edge map averaged over a window this wide, so sensor-noise
         speckle inside a face does not split its interior into many seeds."""
@@ -102,8 +107,22 @@ class WatershedEdges(Stage):
 
     def segment(self, capture: Capture) -> Regions:
         p = self.params
+        fp = pixel_footprint_m(capture.points, capture.valid, capture.camera.fx, capture.camera.fy)
+        factor = working_stride(fp, p.work_pixel_m)
+        if factor == 1:
+            labels, debug = self._segment(capture, fp)
+            return Regions.from_labels(labels, capture, debug=debug)
+        small = subsample_capture(capture, factor)
+        labels, debug = self._segment(small, fp * factor)
+        labels = upsample_labels(labels, factor, capture, small, p.depth_step_m)
+        h, w = capture.shape
+        debug = {k: np.repeat(np.repeat(a, factor, 0), factor, 1)[:h, :w] for k, a in debug.items()}
+        return Regions.from_labels(labels, capture, debug=debug)
+
+    def _segment(self, capture: Capture, fp: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Label image and debug maps of ``capture`` whose pixels span ``fp`` metres."""
+        p = self.params
         valid = capture.valid
-        fp = pixel_footprint_m(capture.points, valid, capture.camera.fx, capture.camera.fy)
         limit_px = 2 * max(capture.shape) + 1  # a wider box window sees no more pixels
         smooth_px = odd_at_least_1(metres_to_px(p.smooth_m, fp, limit_px))
         window_px = max(3, odd_at_least_1(metres_to_px(p.curvature_window_m, fp, limit_px)))
@@ -135,7 +154,42 @@ class WatershedEdges(Stage):
                                    metres_to_px(p.marker_min_radius_m, fp, limit_px))
         labels = watershed_labels(v, markers, seg_valid, step)
         labels = split_and_filter(labels, seg_valid & ~step, capture.pixel_area_m2, p.min_region_area_m2)
-        return Regions.from_labels(labels, capture, debug={"edge": v, "l": l, "c": c})
+        return labels, {"edge": v, "l": l, "c": c}
+
+
+def working_stride(footprint_m: float, work_pixel_m: float) -> int:
+    """Whole subsampling stride that brings ``footprint_m`` pixels closest to ``work_pixel_m``
+    without exceeding it by more than a third (1 = full resolution)."""
+    if work_pixel_m <= 0 or not np.isfinite(footprint_m) or footprint_m <= 0:
+        return 1
+    return max(1, int(np.floor(work_pixel_m / footprint_m * 4.0 / 3.0)))
+
+
+def subsample_capture(capture: Capture, stride: int) -> Capture:
+    """Every ``stride``-th pixel along both axes (no averaging across depth edges); intensity
+    area-averaged; intrinsics scaled so the kept pixels project exactly as before."""
+    cam = capture.camera
+    pts = np.ascontiguousarray(capture.points[::stride, ::stride])
+    h, w = pts.shape[:2]
+    inten = cv2.resize(capture.intensity, (w, h), interpolation=cv2.INTER_AREA) \
+        if capture.intensity.shape[0] >= h * stride else capture.intensity[::stride, ::stride]
+    small_cam = type(cam)(width=w, height=h, fx=cam.fx / stride, fy=cam.fy / stride,
+                          cx=cam.cx / stride, cy=cam.cy / stride)
+    return Capture(intensity=np.ascontiguousarray(inten, dtype=np.float32), points=pts, camera=small_cam,
+                   name=capture.name, source=capture.source)
+
+
+def upsample_labels(labels: np.ndarray, stride: int, capture: Capture, small: Capture,
+                    step_m: float) -> np.ndarray:
+    """Carry working-resolution labels back to every pixel: each pixel takes the label of the
+    sample it was represented by, unless its depth differs from that sample's by ``step_m`` or
+    more (it lies across an edge), in which case it stays unlabelled."""
+    h, w = capture.shape
+    up = np.repeat(np.repeat(labels, stride, 0), stride, 1)[:h, :w]
+    z_up = np.repeat(np.repeat(small.points[..., 2], stride, 0), stride, 1)[:h, :w]
+    with np.errstate(invalid="ignore"):
+        far = ~(np.abs(capture.points[..., 2] - z_up) < step_m)
+    return np.where(far & capture.valid, 0, up).astype(np.int32)
 
 
 def odd_at_least_1(size_px: float) -> int:

@@ -185,3 +185,24 @@ def test_params_are_validated():
         we.WatershedEdges.Params(min_region_area_m2=-1)
     with pytest.raises(ValidationError):
         we.WatershedEdges.Params(typo_m=1.0)
+
+
+def test_working_resolution_stride_keeps_faces_and_labels_every_pixel():
+    """work_pixel_m 2.8 mm on 1.4 mm pixels segments every 2nd pixel: the same faces come out,
+    labelled at full resolution, with regions' metric areas as at full resolution."""
+    a = sb.BoxTop(-0.07, 0.0, 0.13, 0.18, 0.4)
+    b = sb.BoxTop(0.07, 0.0, 0.13, 0.18, 0.35)
+    scene = sb.Scene(boxes=[a, b], discs=sb.pack(0.0, 0.12, 1, 3, 0.065, 0.015, 0.3))
+    cap = sb.render(scene, CAM)
+    assert we.working_stride(0.0014, 0.0028) == 2 and we.working_stride(0.0014, 0.0) == 1
+    full = we.WatershedEdges().segment(cap)
+    fast = we.WatershedEdges(we.WatershedEdges.Params(work_pixel_m=0.0028)).segment(cap)
+    assert fast.labels.shape == cap.shape and fast.debug["edge"].shape == cap.shape
+    truth = sb.label_image(scene, CAM)
+    for k in range(1, 6):
+        rid_full = face_ids(full, truth, k, 0.6)
+        rid_fast = face_ids(fast, truth, k, 0.6)
+        # boxes keep their area; 30 mm caps lose or gain up to a ring of working pixels
+        np.testing.assert_allclose(fast.area_m2[fast.index_of[rid_fast]], full.area_m2[full.index_of[rid_full]],
+                                   rtol=0.05 if k <= 2 else 0.3)
+    assert len(fast) == len(full)
