@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from framework.types import SyntheticScene
-from plugins.synth.layouts import CATEGORY_KIND, CameraSpec, ItemSpec, Layout, load_layout
+from plugins.synth.layouts import CATEGORY_KIND, TABLE1_ITEMS, CameraSpec, ItemSpec, Layout, load_layout
 from plugins.synth.meshes import PART_TOP
 from plugins.synth.source import SyntheticSource
 from plugins.synth.truth import projected_polygon_mask
@@ -47,7 +47,7 @@ def test_same_seed_same_scene_and_independent_of_other_indices() -> None:
 
 def test_every_category_present_with_its_kind(categories: SyntheticScene) -> None:
     cats = [g.category for g in categories.ground_truth]
-    assert sorted(set(cats)) == sorted(CATEGORY_KIND)
+    assert sorted(set(cats)) == sorted(TABLE1_ITEMS)  # the paper's categories (lying_cylinders: own layout)
     assert cats.count("boxes") == 2  # a boxes grid expands to one item per carton
     for g in categories.ground_truth:
         assert g.kind == CATEGORY_KIND[g.category]

@@ -288,9 +288,89 @@ def build_bottles(spec: ItemSpec, rng: np.random.Generator) -> ItemModel:
                      (d + spec.gap_m,) * 2)
 
 
+def _mirrored(half: list[tuple[float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """A profile symmetric about a = 0 from its half running from the end (a < 0) inwards.
+
+    Returns
+    -------
+    r, a : (2K,) radius and axial coordinate, metres, from a = -L/2 to +L/2.
+    """
+    r = [p[0] for p in half]
+    a = [p[1] for p in half]
+    return np.array(r + r[::-1]), np.array(a + [-x for x in a[::-1]])
+
+
+def lying_profile(style: str, radius: float, length: float) -> tuple[np.ndarray, ...]:
+    """Lathe profile of a cylinder along its own axis ``a`` (its outline reaches ``radius``).
+
+    keg: dished ends inside chime rings, a body 4 mm slimmer than the two rolling rings at
+    a = +-L/4; drum: recessed ends inside rolled lips, a body 6 mm slimmer than the two rolling
+    hoops at a = +-L/6; paper_roll / film_roll: a plain roll with bevelled edges on a hollow core.
+
+    Returns
+    -------
+    r, a : (K,) profile, metres; part, material : (K - 1,) segment tags (material 0 the mantle,
+    1 the ends or core).
+    """
+    R, e = radius, length / 2.0
+    if style == "keg":
+        q = length / 4.0
+        r, a = _mirrored([(0.0, -e + 0.03), (R - 0.03, -e + 0.02), (R - 0.012, -e + 0.004), (R - 0.006, -e),
+                          (R - 0.006, -e + 0.035), (R - 0.004, -e + 0.045), (R - 0.004, -q - 0.02),
+                          (R, -q - 0.008), (R, -q + 0.008), (R - 0.004, -q + 0.02)])
+        end = 3  # segments of each end before the mantle starts
+    elif style == "drum":
+        q = length / 6.0
+        r, a = _mirrored([(0.0, -e + 0.012), (R - 0.012, -e + 0.012), (R - 0.004, -e), (R - 0.002, -e + 0.006),
+                          (R - 0.006, -e + 0.02), (R - 0.006, -q - 0.02), (R, -q - 0.006), (R, -q + 0.006),
+                          (R - 0.006, -q + 0.02)])
+        end = 2
+    else:
+        core = min(0.038, R / 2)
+        r = np.array([core, core, R - 0.003, R, R, R - 0.003, core, core])
+        a = np.array([0.0, -e, -e, -e + 0.003, e - 0.003, e, e, 0.0])
+        part = np.array([PART_SIDE, PART_SIDE, PART_TOP, PART_TOP, PART_TOP, PART_SIDE, PART_SIDE])
+        return r, a, part, np.array([1, 1, 0, 0, 0, 1, 1])
+    n = r.size - 1
+    part = np.full(n, PART_TOP)
+    part[:end] = part[n - end:] = PART_SIDE
+    material = np.where(part == PART_TOP, 0, 1)
+    return r, a, part, material
+
+
+def build_lying_cylinder(spec: ItemSpec, rng: np.random.Generator) -> ItemModel:
+    """A keg, drum or big roll lying on its side: axis along x, its top line on the build
+    frame's x axis (z = 0), the mantle tagged as the top face (seen from above it is the
+    rectangle length x diameter)."""
+    ar = _appearance_rng(spec, rng)
+    style = spec.style or "drum"
+    R, length = spec.diameter_m / 2.0, spec.length_m
+    shape = (int(np.ceil(2 * R / PRINT_TEXEL_M)) + 2, int(np.ceil(length / PRINT_TEXEL_M)) + 2)
+    if style == "keg":  # brushed stainless steel
+        a = spec.albedo if spec.albedo is not None else float(ar.uniform(0.45, 0.6))
+        mats = (Material(a, 0.9, 0.7, Texture(textures.surface_noise(ar, shape, a, 0.06, 12.0), PRINT_TEXEL_M)),
+                Material(a * 0.9, 0.9, 0.6))
+    elif style == "drum":  # painted steel
+        a = spec.albedo if spec.albedo is not None else float(ar.choice([0.08, 0.2, 0.3, 0.45, 0.7]))
+        mats = (Material(a, 1.0, 0.35, Texture(textures.surface_noise(ar, shape, a, 0.05, 20.0), PRINT_TEXEL_M)),
+                Material(a * 0.9, 1.0, 0.3))
+    elif style == "paper_roll":  # kraft or white paper with a printed wrapper
+        a = spec.albedo if spec.albedo is not None else float(ar.uniform(0.45, 0.85))
+        img = textures.printed_top(ar, length, 2 * R, PRINT_TEXEL_M, a, int(ar.integers(0, 2)), int(ar.integers(0, 3)))
+        mats = (Material(a, texture=Texture(img, PRINT_TEXEL_M)), Material(0.4))
+    else:  # many layers of stretch film: shiny, partly translucent
+        a = spec.albedo if spec.albedo is not None else float(ar.uniform(0.45, 0.65))
+        mats = (Material(a, 0.8, 0.6), Material(0.4))
+    r, ax, part, mat = lying_profile(style, R, length)
+    mesh = meshes.lathe(r, ax, part, mat, 72, (0.0, 0.0), float(rng.uniform(0, 1)))
+    # lathe axis (z) -> build x; the side at lathe -x comes up to z = 0 (the top line)
+    to_build = np.array([[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, -R], [0.0, 0.0, 0.0, 1.0]])
+    return ItemModel("lying_cylinders", "box", mesh.transformed(to_build), mats, (length, 2 * R), 2 * R)
+
+
 BUILDERS = {"case": build_case, "box": build_box, "boxes": build_box, "grains": build_grains,
             "packs": build_packs, "paper_rolls": build_paper_rolls, "cylinders": build_cylinders,
-            "bottles": build_bottles}
+            "bottles": build_bottles, "lying_cylinders": build_lying_cylinder}
 """One builder per category (a ``boxes`` carton is built like a ``box``)."""
 
 

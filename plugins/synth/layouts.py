@@ -27,11 +27,17 @@ from plugins.synth.sensor import SENSOR_PROFILES, camera_for
 CATEGORY_KIND: dict[str, str] = {
     "case": "box", "box": "box", "boxes": "box", "grains": "box",
     "packs": "shrink_wrap", "paper_rolls": "shrink_wrap", "cylinders": "shrink_wrap", "bottles": "shrink_wrap",
+    "lying_cylinders": "box",
 }
 """Every category and the physical kind (FORMATS.md) its items have."""
 CATEGORIES: tuple[str, ...] = tuple(CATEGORY_KIND)
-Category = Literal["case", "box", "boxes", "grains", "packs", "paper_rolls", "cylinders", "bottles"]
+Category = Literal["case", "box", "boxes", "grains", "packs", "paper_rolls", "cylinders", "bottles",
+                   "lying_cylinders"]
 ROUND_PRODUCTS = ("paper_rolls", "cylinders", "bottles")
+LYING_STYLES = ("keg", "drum", "paper_roll", "film_roll")
+"""Kinds of cylinder lying on its side (category ``lying_cylinders``)."""
+PRODUCT_MAX_DIAMETER_M = 0.3
+"""Largest diameter of a product in a pack (paper_rolls, cylinders, bottles)."""
 
 EUR_PALLET_M = (1.2, 0.8, 0.144)
 """EUR pallet length, width and height."""
@@ -93,8 +99,14 @@ class ItemSpec(_Strict):
     """Products along x and y in a pack (packs, paper_rolls, cylinders, bottles); cartons for boxes."""
     product_m: tuple[float, float, float] | None = None
     """packs: one carton product's [x, y, height]."""
-    diameter_m: float | None = Field(default=None, gt=0.02, le=0.3)
-    """paper_rolls, cylinders, bottles: product diameter."""
+    diameter_m: float | None = Field(default=None, gt=0.02, le=1.0)
+    """paper_rolls, cylinders, bottles: product diameter (at most 0.3); lying_cylinders: the
+    cylinder's diameter (its height lying on its side)."""
+    length_m: float | None = Field(default=None, gt=0.05, le=2.0)
+    """lying_cylinders: length along the axis (the axis lies along the item's x)."""
+    style: Literal["keg", "drum", "paper_roll", "film_roll"] | None = None
+    """lying_cylinders: a stainless keg (rolling rings, chimes), a steel drum (rolling hoops,
+    rolled ends; the default), a paper roll or a stretch-film roll (on a cardboard core)."""
     height_m: float | None = Field(default=None, gt=0.03, le=0.6)
     """paper_rolls, cylinders, bottles: product height (bottles: bottom to cap top)."""
     cap_diameter_m: float = Field(default=0.03, ge=0.02, le=0.05)
@@ -116,6 +128,7 @@ class ItemSpec(_Strict):
             "case": ("size_m",), "box": ("size_m",), "grains": ("size_m",), "boxes": ("size_m",),
             "packs": ("grid", "product_m"), "paper_rolls": ("grid", "diameter_m", "height_m"),
             "cylinders": ("grid", "diameter_m", "height_m"), "bottles": ("grid", "diameter_m", "height_m"),
+            "lying_cylinders": ("diameter_m", "length_m"),
         }
         missing = [f for f in need[self.category] if getattr(self, f) is None]
         if missing:
@@ -124,6 +137,13 @@ class ItemSpec(_Strict):
             vals = getattr(self, name)
             if vals is not None and not all(0.01 <= v <= 2.0 for v in vals):
                 raise ValueError(f"{name}: every extent must be within 0.01..2.0 m, got {list(vals)}")
+        for name in ("length_m", "style"):
+            if getattr(self, name) is not None and self.category != "lying_cylinders":
+                raise ValueError(f"{name} is for lying_cylinders only, not {self.category!r}")
+        if self.category in ROUND_PRODUCTS and self.diameter_m is not None and \
+                self.diameter_m > PRODUCT_MAX_DIAMETER_M:
+            raise ValueError(f"diameter_m: a {self.category} product is at most {PRODUCT_MAX_DIAMETER_M} m wide, "
+                             f"got {self.diameter_m}")
         if self.grid is not None and not all(1 <= g <= 12 for g in self.grid):
             raise ValueError(f"grid: counts must be within 1..12, got {list(self.grid)}")
         if any(abs(t) > 5.0 for t in self.tilt_deg):
@@ -156,6 +176,8 @@ def outline_m(spec: ItemSpec) -> tuple[float, float]:
     """Extents (along the spec's own x, y before yaw) of the footprint's bounding rectangle."""
     if spec.category in ("case", "box", "grains") or (spec.category == "boxes" and spec.grid is None):
         return spec.size_m[0], spec.size_m[1]
+    if spec.category == "lying_cylinders":
+        return spec.length_m, spec.diameter_m
     nx, ny = spec.grid
     if spec.category == "boxes":
         return nx * spec.size_m[0] + (nx - 1) * spec.gap_m, ny * spec.size_m[1] + (ny - 1) * spec.gap_m
@@ -169,6 +191,8 @@ def height_of(spec: ItemSpec) -> float:
         return spec.product_m[2]
     if spec.category in ROUND_PRODUCTS:
         return spec.height_m
+    if spec.category == "lying_cylinders":
+        return spec.diameter_m
     return spec.size_m[2]
 
 
@@ -328,6 +352,8 @@ MIXES: dict[str, Mix] = {m.name: m for m in (
         50, _norm({"case": 0.5, "box": 1.5, "boxes": 2, "grains": 1})),
     Mix("rgbd", "the table1 category mix seen by an RGB-D camera at 0.7-2 m",
         50, _norm({k: float(v) for k, v in TABLE1_ITEMS.items()}), sensors={"rgbd_consumer": 1.0}),
+    Mix("lying", "kegs, drums and big paper/film rolls lying on their side, a few cartons; structured light",
+        40, _norm({"lying_cylinders": 8.0, "box": 1.0}), two_layer_prob=0.2, tight_prob=0.0),
 )}
 """Every mix ``depal synth --mix`` knows, in one place."""
 
@@ -388,7 +414,28 @@ def sample_unit(category: str, rng: np.random.Generator) -> ItemSpec:
         return ItemSpec(category="bottles", position_m=(0, 0), grid=grid, diameter_m=_r(d), height_m=_r(h),
                         cap_diameter_m=_r(rng.uniform(0.028, 0.038)), gap_m=_r(rng.uniform(0, 0.002)),
                         appearance_seed=seed)
+    if category == "lying_cylinders":
+        return sample_lying_cylinder(rng)
     raise ValueError(f"unknown category {category!r}")
+
+
+LYING_STYLE_WEIGHTS = {"keg": 0.3, "drum": 0.3, "paper_roll": 0.25, "film_roll": 0.15}
+"""Share of each style among random lying cylinders."""
+
+
+def sample_lying_cylinder(rng: np.random.Generator) -> ItemSpec:
+    """A random keg (r 0.2 m, L 0.5-0.6 m), drum (r 0.28-0.3 m, L 0.85-0.9 m) or big paper / film
+    roll (r 0.1-0.2 m, L 0.6-1.2 m) lying on its side, at the origin."""
+    seed = int(rng.integers(0, 2**31 - 1))
+    style = _choose(rng, LYING_STYLE_WEIGHTS)
+    if style == "keg":
+        r, length = 0.2, rng.uniform(0.5, 0.6)
+    elif style == "drum":
+        r, length = rng.uniform(0.28, 0.3), rng.uniform(0.85, 0.9)
+    else:
+        r, length = rng.uniform(0.1, 0.2), rng.uniform(0.6, 1.2)
+    return ItemSpec(category="lying_cylinders", position_m=(0, 0), diameter_m=_r(2 * r), length_m=_r(length),
+                    style=style, appearance_seed=seed)
 
 
 # -- random layouts ------------------------------------------------------------------------------
