@@ -116,42 +116,57 @@ class Regions:
         Only valid pixels count; labels are kept as given (not renumbered). ``area_m2`` is the
         projected pixel area corrected by the region's mean-normal tilt; ``bbox`` is (N, 4)
         int32 ``[u0, v0, u1, v1]`` inclusive over the region's pixels. One sort of the pixels
-        by label (a radix sort when labels fit 16 bits) serves every stat and ``pixels()``.
+        by label (a radix sort when labels fit 16 bits) serves the bounding boxes and
+        ``pixels()``; the sums are bincounts over the image in memory order.
         """
-        labels = np.asarray(labels)
-        if labels.shape != capture.valid.shape:
-            raise ValueError(f"label image has shape {labels.shape}, capture is {capture.valid.shape}")
-        lab = np.where(capture.valid, labels, 0).astype(np.int32)
-        if lab.size and lab.min() < 0:
-            raise ValueError("labels must be >= 0 (0 = no region)")
+        lab = _checked_labels(labels, capture)
         flat = lab.ravel()
-        top = int(flat.max()) if flat.size else 0
-        key = flat.astype(np.uint16) if top < 65536 else flat
-        order = np.argsort(key, kind="stable")
-        sorted_ids = flat[order]
-        first = int(np.searchsorted(sorted_ids, 1))  # skip background
-        order, sorted_ids = order[first:], sorted_ids[first:]
-        if sorted_ids.size:
-            cuts = np.flatnonzero(np.diff(sorted_ids)) + 1
-            starts = np.concatenate([[0], cuts]).astype(np.int64)
-        else:
-            starts = np.zeros(0, dtype=np.int64)
-        ends = np.append(starts[1:], sorted_ids.size).astype(np.int64)
-        ids = sorted_ids[starts].astype(np.int32)
+        order, starts, ends, ids = _sort_by_label(flat)
         count = (ends - starts).astype(np.int64)
-
-        pts = capture.points.reshape(-1, 3)[order].astype(np.float64)
-        nrm = np.nan_to_num(capture.normals.reshape(-1, 3)[order]).astype(np.float64)
-        area_px = capture.pixel_area_m2.reshape(-1)[order].astype(np.float64)
         if ids.size:
-            cen = np.add.reduceat(pts, starts, axis=0) / count[:, None]
-            nsum = np.add.reduceat(nrm, starts, axis=0)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
-            area = np.add.reduceat(area_px, starts) * geometry.tilt_factor(normal, cen)
+            n_bins = int(ids[-1]) + 1
+
+            def sums(values: np.ndarray) -> np.ndarray:
+                return np.bincount(flat, weights=values, minlength=n_bins)[ids]
+
+            cen, normal, area = _region_stats(capture, sums, count)
         else:
             cen = normal = np.zeros((0, 3))
             area = np.zeros(0)
+        return cls._assemble(lab, ids, count, area, cen, normal, order, starts, ends, debug)
+
+    def relabelled(self, labels: np.ndarray, capture: Capture, changed: np.ndarray) -> Regions:
+        """Regions of a label image that differs from this one only inside the regions
+        ``changed`` (ids; e.g. product tops cut to their circle or merged): the other regions'
+        stats are reused, the changed ones recomputed from their own pixels."""
+        lab = _checked_labels(labels, capture)
+        flat = lab.ravel()
+        order, starts, ends, ids = _sort_by_label(flat)
+        count = (ends - starts).astype(np.int64)
+        changed = np.asarray(changed, dtype=np.int64)
+        old_pos = np.searchsorted(self.ids, ids)
+        old_pos = np.minimum(old_pos, max(len(self.ids) - 1, 0))
+        reused = (self.ids[old_pos] == ids) & ~np.isin(ids, changed) if len(self.ids) else np.zeros(len(ids), bool)
+        cen = np.zeros((len(ids), 3))
+        normal = np.zeros((len(ids), 3))
+        area = np.zeros(len(ids))
+        cen[reused], normal[reused], area[reused] = (self.centroid[old_pos[reused]], self.normal[old_pos[reused]],
+                                                      self.area_m2[old_pos[reused]])
+        redo = np.nonzero(~reused)[0]
+        if redo.size:
+            idx = np.concatenate([order[starts[i]:ends[i]] for i in redo])
+            seg = np.repeat(np.arange(redo.size), count[redo])
+
+            def sums(values: np.ndarray) -> np.ndarray:
+                return np.bincount(seg, weights=values[idx], minlength=redo.size)
+
+            cen[redo], normal[redo], area[redo] = _region_stats(capture, sums, count[redo])
+        return type(self)._assemble(lab, ids, count, area, cen, normal, order, starts, ends, self.debug)
+
+    @classmethod
+    def _assemble(cls, lab: np.ndarray, ids: np.ndarray, count: np.ndarray, area: np.ndarray, cen: np.ndarray,
+                  normal: np.ndarray, order: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                  debug: Mapping[str, np.ndarray] | None) -> Regions:
         w = lab.shape[1]
         vv, uu = np.divmod(order, w)
         if ids.size:
@@ -193,6 +208,45 @@ class Regions:
         """Flat pixel indices of several regions, concatenated."""
         parts = [self.pixels(r) for r in region_ids]
         return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
+def _checked_labels(labels: np.ndarray, capture: Capture) -> np.ndarray:
+    labels = np.asarray(labels)
+    if labels.shape != capture.valid.shape:
+        raise ValueError(f"label image has shape {labels.shape}, capture is {capture.valid.shape}")
+    lab = np.where(capture.valid, labels, 0).astype(np.int32)
+    if lab.size and lab.min() < 0:
+        raise ValueError("labels must be >= 0 (0 = no region)")
+    return lab
+
+
+def _sort_by_label(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel indices sorted by label (background dropped), segment starts/ends and the ids."""
+    top = int(flat.max()) if flat.size else 0
+    key = flat.astype(np.uint16) if top < 65536 else flat
+    order = np.argsort(key, kind="stable")
+    sorted_ids = flat[order]
+    first = int(np.searchsorted(sorted_ids, 1))
+    order, sorted_ids = order[first:], sorted_ids[first:]
+    if sorted_ids.size:
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(sorted_ids)) + 1]).astype(np.int64)
+    else:
+        starts = np.zeros(0, dtype=np.int64)
+    ends = np.append(starts[1:], sorted_ids.size).astype(np.int64)
+    return order, starts, ends, sorted_ids[starts].astype(np.int32)
+
+
+def _region_stats(capture: Capture, sums, count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid, mean normal and tilt-corrected metric area per region from a per-region
+    ``sums(values)`` over flat per-pixel arrays."""
+    pts = capture.points.reshape(-1, 3)
+    nrm = capture.normals.reshape(-1, 3)
+    cen = np.stack([sums(pts[:, k]) for k in range(3)], axis=1) / count[:, None]
+    nsum = np.stack([sums(np.where(np.isnan(nrm[:, k]), np.float32(0), nrm[:, k])) for k in range(3)], axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
+    area = sums(capture.pixel_area_m2.reshape(-1)) * geometry.tilt_factor(normal, cen)
+    return cen, normal, area
 
 
 @dataclass(frozen=True, eq=False)

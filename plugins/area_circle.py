@@ -166,7 +166,8 @@ class AreaCircle(Stage):
                     labels[i] = PRODUCT_TOP  # a carton product's square top (shrink-wrapped packs)
         new_labels = refine_product_tops(regions, labels, circles, p.concentric_tol_m * f
                                                / np.maximum(regions.centroid[:, 2], 1e-6))
-        refined = Regions.from_labels(new_labels, capture, debug=regions.debug)
+        touched = regions.ids[np.array([lab == PRODUCT_TOP for lab in labels], dtype=bool)] if n else regions.ids
+        refined = regions.relabelled(new_labels, capture, touched)
         pos = {int(r): i for i, r in enumerate(regions.ids)}
         idx = np.array([pos[int(r)] for r in refined.ids], dtype=np.int64)
         out_labels = tuple(labels[i] for i in idx)

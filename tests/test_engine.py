@@ -136,3 +136,29 @@ def test_runs_are_deterministic(write_yaml, toy_pm, two_box_scene):
     a, b = engine.run(capture), engine.run(capture)
     for x, y in zip(a.items, b.items, strict=True):
         np.testing.assert_array_equal(x.pose, y.pose)
+
+
+def test_relabelled_regions_equal_a_fresh_build(two_box_scene):
+    """Regions.relabelled reuses unchanged regions' stats and recomputes the changed ones; the
+    result equals building from the new label image."""
+    from framework.types import Regions
+
+    capture, _ = two_box_scene
+    labels = np.zeros(capture.shape, np.int32)
+    labels[20:80, 20:100] = 1
+    labels[100:170, 120:220] = 2
+    labels[10:40, 150:230] = 5
+    before = Regions.from_labels(labels, capture)
+    new = labels.copy()
+    new[100:130, 120:220] = 0      # region 2 cut
+    new[10:40, 150:190] = 0        # region 5 cut
+    after = before.relabelled(new, capture, changed=np.array([2, 5]))
+    fresh = Regions.from_labels(new, capture)
+    np.testing.assert_array_equal(after.ids, fresh.ids)
+    for name in ("pixel_count", "bbox"):
+        np.testing.assert_array_equal(getattr(after, name), getattr(fresh, name))
+    for name in ("area_m2", "centroid", "normal"):
+        np.testing.assert_allclose(getattr(after, name), getattr(fresh, name), rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(np.sort(after.pixels(2)), np.sort(fresh.pixels(2)))
+    gone = before.relabelled(np.where(labels == 5, 0, labels), capture, changed=np.array([5]))
+    assert list(gone.ids) == [1, 2]
