@@ -260,6 +260,9 @@ class PlaneRansac(Stage):
         curved_band_m: float = Field(default=0.04, ge=0.0, le=0.5)
         """When the plane explains too little (a bulged sack top), the mean plane of the points
         within this distance is the top face instead; 0 disables it."""
+        curved_min_gain: float = Field(default=0.2, ge=0.0, le=10.0)
+        """A box face is taken as curved, its rectangle bounding every point within
+        ``curved_band_m``, when that band holds this fraction more points than the strict inliers."""
         border_trim_m: float = Field(default=0.003, ge=0.0, le=0.1)
         """Box: the inlier mask is opened by a square of this half-size, removing thinner spurs."""
         keep_part_fraction: float = Field(default=0.25, gt=0.0, le=1.0)
@@ -302,6 +305,14 @@ class PlaneRansac(Stage):
         spacing = group.info.get("spacing_m") if group.info else None
         if spacing is not None and np.isfinite(spacing) and spacing > 0:
             return self._pack(regions, group, ids, float(spacing), normal, origin, e1, e2, ratio)
+        if p.curved_band_m > p.distance_threshold_m:
+            # a curved top (a sack, a domed lid): when the band around the plane holds clearly more
+            # of the region than the strict inliers, the face is the band (its rim drops below the
+            # strict distance but belongs to the top face); a flat face keeps its strict inliers so
+            # flying pixels near it do not widen the rectangle
+            band = np.abs(pts @ normal.astype(np.float32) + np.float32(offset)) <= p.curved_band_m
+            if band.sum() > (1.0 + p.curved_min_gain) * inl.sum():
+                inl = band
         return self._box(capture, ids, idx, inl, normal, origin, e1, e2)
 
     def _box(self, capture: Capture, ids: tuple[int, ...], idx: np.ndarray, inl: np.ndarray,
