@@ -77,7 +77,7 @@ class AreaCircle(Stage):
         product_max_tilt_deg: float = Field(default=20.0, ge=0.0, le=90.0)
         """A product top (cap, lid, roll end) is flat and level: its normal lies within this angle
         of "up"; sloped fragments (bottle shoulders, film folds) are noise."""
-        product_min_lower_frac: float = Field(default=0.25, ge=0.0, le=1.0)
+        product_min_lower_frac: float = Field(default=0.1, ge=0.0, le=1.0)
         """A product top stands out: at least this fraction of its border ring drops below it
         (shoulders, gaps between products); fragments lying among higher tops do not."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
