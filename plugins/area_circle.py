@@ -30,8 +30,9 @@ Rules, in order:
    (a lid's rim and its recessed panel) are merged into the outer one.
 
 Option ``curved_min_deg`` (off by default): a box-sized region whose surface normals turn by
-more than this angle across it (:func:`normal_spread_deg`) is ``curved`` instead of ``box``: the
-mantle of a keg, drum or big roll lying on its side, for a cylinder fitter.
+more than this angle further across it than along it (:func:`normal_spreads_deg`; a cylinder
+turns one way only, a domed sack both ways, sensor noise on a flat top cancels) is ``curved``
+instead of ``box``: the mantle of a keg, drum or big roll lying on its side, for a cylinder fitter.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ import cv2
 import numpy as np
 from pydantic import Field, model_validator
 
+from framework.geometry import masked_box_filter
 from framework.hookspecs import hookimpl
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Capture, Classification, Regions
@@ -111,9 +113,12 @@ class AreaCircle(Stage):
         support_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
         """Roughly horizontal: normal within this angle of the camera's viewing axis."""
         curved_min_deg: float = Field(default=0.0, ge=0.0, le=180.0)
-        """Beyond the paper, 0 = off: a box-sized region whose normals spread by more than this angle
-        (10th to 90th percentile across the direction they turn in; a lying cylinder seen from above
-        ~100 deg, a flat top a few degrees) is labelled ``curved`` (route it to a cylinder fitter)."""
+        """Beyond the paper, 0 = off: a box-sized region whose normals spread further across than
+        along the direction they turn in by more than this angle (10th to 90th percentile; a lying
+        cylinder seen from above 40-90 deg, a domed sack 5-25, a flat top ~0) is ``curved``."""
+        curved_smooth_m: float = Field(default=0.02, gt=0.0, le=0.2)
+        """Before their spread is measured, normals are averaged over a window this wide (within the
+        region): per-pixel normals of a flat top scatter by ~15 deg at 1.4 mm pixels."""
 
         @model_validator(mode="after")
         def _radius_order(self) -> AreaCircle.Params:
@@ -145,8 +150,7 @@ class AreaCircle(Stage):
                 labels[i] = SUPPORT
             elif regions.area_m2[i] >= p.box_min_area_m2:
                 labels[i] = BOX
-                if p.curved_min_deg > 0 and normal_spread_deg(capture.normals.reshape(-1, 3)[
-                        interior_pixels(regions, int(regions.ids[i]), NORMAL_REACH_PX)]) > p.curved_min_deg:
+                if p.curved_min_deg > 0 and is_curved(capture, regions, int(regions.ids[i]), p):
                     labels[i] = CURVED
             elif not level[i]:
                 continue  # a sloped fragment (bottle shoulder, film fold): noise
@@ -472,27 +476,54 @@ def refine_product_tops(regions: Regions, labels: list[str], circles: np.ndarray
     return new
 
 
-def interior_pixels(regions: Regions, rid: int, margin_px: int) -> np.ndarray:
-    """Flat pixel indices of region ``rid`` at least ``margin_px`` inside its border (the mask
-    eroded on its bounding-box crop); all its pixels when erosion would leave none."""
+def is_curved(capture: Capture, regions: Regions, rid: int, p: AreaCircle.Params) -> bool:
+    """Whether region ``rid``'s normals turn more than ``p.curved_min_deg`` further across than
+    along (see :func:`normal_spreads_deg`), after averaging over ``p.curved_smooth_m``."""
+    z = float(regions.centroid[regions.index_of[rid], 2])
+    if not np.isfinite(z) or z <= 0:
+        return False
+    f = float(np.sqrt(capture.camera.fx * capture.camera.fy))
+    smooth_px = max(1, int(round(p.curved_smooth_m * f / z))) | 1
+    across, along = normal_spreads_deg(region_normals(capture, regions, rid, NORMAL_REACH_PX, smooth_px))
+    return across - along > p.curved_min_deg
+
+
+def region_normals(capture: Capture, regions: Regions, rid: int, margin_px: int, smooth_px: int) -> np.ndarray:
+    """Normals of region ``rid`` at its pixels farther than ``margin_px`` from any measured pixel
+    of another surface (whose points the capture's normals there mixed in; dropouts do not count,
+    so a speckled region keeps its inside), all its pixels when none is that far; each the mean
+    of the region's own normals in a ``smooth_px`` square window.
+
+    Returns
+    -------
+    (M, 3) float32 unit normals towards the camera (NaN where the window held none).
+    """
     i = regions.index_of[rid]
+    hh, ww = regions.labels.shape
     u0, v0, u1, v1 = (int(x) for x in regions.bbox[i])
-    mask = (regions.labels[v0:v1 + 1, u0:u1 + 1] == rid).astype(np.uint8)
+    a0, b0 = max(0, u0 - margin_px), max(0, v0 - margin_px)
+    a1, b1 = min(ww, u1 + margin_px + 1), min(hh, v1 + margin_px + 1)
+    lab = regions.labels[b0:b1, a0:a1]
+    mask = lab == rid
+    nrm = capture.normals[b0:b1, a0:a1]
+    ok = mask & np.isfinite(nrm).all(axis=2)
+    mean = masked_box_filter(nrm, ok, smooth_px) if smooth_px > 1 else np.where(ok[..., None], nrm, np.nan)
+    foreign = (capture.valid[b0:b1, a0:a1] & ~mask).astype(np.uint8)
     k = 2 * margin_px + 1
-    inner = cv2.erode(mask, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    vv, uu = np.nonzero(inner)
-    if not vv.size:
-        return regions.pixels(rid)
-    return (vv + v0).astype(np.int64) * regions.labels.shape[1] + (uu + u0)
+    inner = mask & ~cv2.dilate(foreign, np.ones((k, k), np.uint8)).astype(bool)
+    out = mean[inner if inner.any() else mask]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return out / np.linalg.norm(out, axis=1, keepdims=True)
 
 
-def normal_spread_deg(normals: np.ndarray) -> float:
-    """How far a region's surface normals turn across it, in degrees.
+def normal_spreads_deg(normals: np.ndarray) -> tuple[float, float]:
+    """How far a region's surface normals turn across it and along it, in degrees.
 
     Each normal's angle from the mean normal is measured in the plane of the mean normal and the
     direction the normals vary most in (the top eigenvector of their tangential scatter: across
-    the axis for a cylinder); the spread is the difference of the ``SPREAD_PERCENTILES`` of those
-    angles, so edge pixels (smoothed normals mixing in a neighbour) do not count.
+    the axis for a cylinder), and likewise for the perpendicular direction (along the axis); a
+    spread is the difference of the ``SPREAD_PERCENTILES`` of those angles. A cylinder turns
+    across only; a dome and isotropic noise turn as much both ways.
 
     Parameters
     ----------
@@ -500,24 +531,27 @@ def normal_spread_deg(normals: np.ndarray) -> float:
 
     Returns
     -------
-    Spread in degrees, >= 0; 0.0 with fewer than 3 finite normals.
+    (across, along) in degrees, across >= along >= 0 up to percentile noise; (0, 0) with fewer
+    than 3 finite normals.
     """
     n = np.asarray(normals, dtype=np.float64)
     n = n[np.isfinite(n).all(axis=1)]
     if len(n) < 3:
-        return 0.0
+        return 0.0, 0.0
     mean = n.mean(axis=0)
     norm = float(np.linalg.norm(mean))
     if norm < 1e-9:
-        return 180.0  # normals all around: as curved as it gets
+        return 180.0, 180.0  # normals all around: no direction to tell
     mean /= norm
     tangential = n - np.outer(n @ mean, mean)
     _, vecs = np.linalg.eigh(tangential.T @ tangential)
-    across = vecs[:, -1] - (vecs[:, -1] @ mean) * mean
-    across /= max(float(np.linalg.norm(across)), 1e-12)
-    angle = np.degrees(np.arctan2(n @ across, n @ mean))
-    lo, hi = np.percentile(angle, SPREAD_PERCENTILES)
-    return float(hi - lo)
+    spreads = []
+    for k in (-1, -2):  # the largest, then the middle eigenvector
+        d = vecs[:, k] - (vecs[:, k] @ mean) * mean
+        d /= max(float(np.linalg.norm(d)), 1e-12)
+        lo, hi = np.percentile(np.degrees(np.arctan2(n @ d, n @ mean)), SPREAD_PERCENTILES)
+        spreads.append(float(hi - lo))
+    return spreads[0], spreads[1]
 
 
 @hookimpl

@@ -1,0 +1,20 @@
+# A site that also ships kegs, drums and big paper / film rolls lying on their side. Their
+# mantles are box-sized but curved: area_circle labels them `curved` (normals spreading by more
+# than curved_min_deg across the region; a lying cylinder seen from above ~100 deg, a flat
+# carton top or a sack a few to ~30 deg) and a cylinder fit gives the top line's pose and the
+# diameter. Everything else follows the default method.
+extends: ../default.yaml
+description: Default method plus lying cylinders (kegs, drums, big rolls) fitted as cylinders.
+
+classifier:
+  params:
+    curved_min_deg: 30.0
+routes:
+  curved:
+    kind: box
+    grouper: {plugin: single}
+    pose:
+      plugin: cylinder_ransac
+      params:
+        min_radius_m: 0.05       # the thinnest roll here is 0.2 m across
+        max_radius_m: 0.5        # drums are 0.56-0.6 m across
