@@ -8,7 +8,7 @@ description: Default method plus lying cylinders (kegs, drums, big rolls) fitted
 
 classifier:
   params:
-    curved_min_deg: 30.0
+    curved_min_deg: 35.0
 routes:
   curved:
     kind: box
