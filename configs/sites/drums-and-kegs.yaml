@@ -1,8 +1,8 @@
 # A site that also ships kegs, drums and big paper / film rolls lying on their side. Their
-# mantles are box-sized but curved: area_circle labels them `curved` (normals spreading by more
-# than curved_min_deg across the region; a lying cylinder seen from above ~100 deg, a flat
-# carton top or a sack a few to ~30 deg) and a cylinder fit gives the top line's pose and the
-# diameter. Everything else follows the default method.
+# mantles are box-sized but curved: area_circle labels them `curved` when the region's normals
+# turn by more than curved_min_deg further across than along it (lying cylinders seen from above
+# 47-80 deg on the `lying` mix, domed sacks up to 26, flat tops ~0 on table1 scenes) and a
+# cylinder fit gives the top line's pose and the diameter. Everything else follows the default.
 extends: ../default.yaml
 description: Default method plus lying cylinders (kegs, drums, big rolls) fitted as cylinders.
 
