@@ -398,9 +398,12 @@ def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
         return np.zeros_like(valid)
     n, lab, stats, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8), connectivity=8,
                                                         ltype=cv2.CV_32S)
-    side = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+    bw, bh = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]
+    side = np.maximum(bw, bh)
     area = stats[:, cv2.CC_STAT_AREA]
-    small = (side <= max_diameter_px) & (area <= np.pi / 4.0 * max_diameter_px**2 + 1)
+    # compact only: a short piece of a gap line between two items (1 x 4 px) is no dropout
+    compact = (side <= 2) | (np.minimum(bw, bh) * 2 >= side)
+    small = compact & (side <= max_diameter_px) & (area <= np.pi / 4.0 * max_diameter_px**2 + 1)
     small[0] = False  # label 0 is the valid pixels
     return small[lab]
 
