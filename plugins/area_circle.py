@@ -97,6 +97,9 @@ class AreaCircle(Stage):
         """Width of the ring just outside a region that is compared with the region's plane."""
         support_step_m: float = Field(default=0.02, gt=0.0, le=1.0)
         """A ring pixel is higher than the region when this far above its plane (along its normal)."""
+        support_noise_k: float = Field(default=3.0, ge=0.0, le=100.0)
+        """Border heights count only beyond this many robust standard deviations of the region's
+        own points about its plane (when more than ``support_step_m``): noise-proof on RGB-D."""
         support_higher_frac: float = Field(default=0.6, gt=0.0, le=1.0)
         """A region whose ring is higher than it on more than this fraction is support."""
         support_min_ring_px: int = Field(default=12, ge=1, le=100000)
@@ -139,7 +142,7 @@ class AreaCircle(Stage):
         labels = [NOISE] * n
         circles = np.full((n, 3), np.nan)
         higher, lower = border_height_fractions(capture, regions, p.support_ring_m, p.support_step_m,
-                                                p.support_min_ring_px)
+                                                p.support_min_ring_px, p.support_noise_k)
         support = support_mask(regions, higher, lower, p)
         up = up_direction(regions, p.support_max_tilt_deg)
         cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
@@ -196,9 +199,10 @@ def border_higher_fraction(capture: Capture, regions: Regions, ring_m: float, st
 
 
 def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, step_m: float,
-                            min_ring_px: int) -> tuple[np.ndarray, np.ndarray]:
+                            min_ring_px: int, noise_k: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Per region, the fractions of a metric ring just outside it that are higher and lower than
-    its plane by more than ``step_m`` (see :func:`border_higher_fraction`).
+    its plane by more than ``step_m`` (see :func:`border_higher_fraction`), or by ``noise_k``
+    robust standard deviations of the region's own points about its plane when that is more.
 
     Returns
     -------
@@ -227,8 +231,18 @@ def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, s
             continue
         pts = capture.points[b0:b1, a0:a1][ring].astype(np.float64)
         height = (pts - cen) @ nrm
-        out[i] = float(np.mean(height > step_m))
-        low[i] = float(np.mean(height < -step_m))
+        step = step_m
+        if noise_k > 0:
+            # compare heights in units of the region's own measurement noise (robust spread of
+            # its points about its plane), so a noisy consumer sensor does not make a floor look
+            # ringed by lower pixels
+            own = regions.pixels(rid)
+            own_pts = capture.points.reshape(-1, 3)[own[::max(1, own.size // 400)]].astype(np.float64)
+            dist = (own_pts - cen) @ nrm
+            sigma = 1.4826 * float(np.median(np.abs(dist - np.median(dist)))) if dist.size else 0.0
+            step = max(step_m, noise_k * sigma)
+        out[i] = float(np.mean(height > step))
+        low[i] = float(np.mean(height < -step))
     return out, low
 
 
