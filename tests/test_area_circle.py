@@ -177,3 +177,24 @@ def test_square_carton_tops_of_a_pack_are_product_tops_and_thin_strips_are_not()
     # kept whole (no circle to cut them to): each keeps its full metric area
     areas = cls.regions.area_m2[[cls.regions.index_of[k] for k in range(1, 7)]]
     np.testing.assert_allclose(areas, 0.05 * 0.05, rtol=0.12)
+
+
+def test_noisy_floor_is_still_support():
+    """With consumer RGB-D noise (20 mm) the floor's border looks 'lower' by noise alone; heights
+    compared in units of the floor's own noise still find it as the ground."""
+    cam = sb.camera(320, 240, 300.0)
+    scene = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.5, 0.4, 0.45)], camera_height_m=1.8)
+    cap = sb.render(scene, cam, depth_noise_m=0.02)
+    truth = sb.label_image(scene, cam)
+    left = np.arange(cam.width)[None, :] < cam.width // 2
+    labels = np.where(truth == 0, np.where(left, 2, 3), truth)  # the floor in two halves
+    regions = Regions.from_labels(labels, cap)
+    by_id = dict(zip(map(int, regions.ids), AreaCircle().classify(cap, regions).labels, strict=True))
+    assert by_id == {1: "box", 2: "support", 3: "support"}
+    from plugins.area_circle import border_height_fractions
+
+    p = AreaCircle.Params()
+    _, low_fixed = border_height_fractions(cap, regions, p.support_ring_m, p.support_step_m, 12, 0.0)
+    _, low_noise = border_height_fractions(cap, regions, p.support_ring_m, p.support_step_m, 12, 3.0)
+    # the floor's ring (next to the box) drops below a fixed 20 mm by noise alone, not below 3 sigma
+    assert low_fixed[1] > 0.03 and low_noise[1] < 0.005
