@@ -32,6 +32,13 @@ MAX_PRINCIPAL_PX = 1e7
 
 
 # -- atomic output ------------------------------------------------------------------------------
+def default_file_mode() -> int:
+    """The mode a plain ``open(path, "w")`` would give a new file (0666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def atomic_write(path: str | Path, writer: Callable[[Path], None], overwrite: bool = False) -> Path:
     """Write ``path`` through ``writer(tmp_path)`` then rename; refuses an existing file unless
     ``overwrite``. A failure leaves no partial file behind."""
@@ -47,6 +54,7 @@ def atomic_write(path: str | Path, writer: Callable[[Path], None], overwrite: bo
         writer(tmp_path)
         if not overwrite and path.exists():
             raise OutputExistsError(path)
+        os.chmod(tmp_path, default_file_mode())  # mkstemp makes 0600; outputs get the usual mode
         os.replace(tmp_path, path)
     except BaseException:
         if tmp_path is not None:

@@ -439,6 +439,9 @@ class RerunRecorder:
             self.rec.disconnect()
             if self.path.exists():
                 raise OutputExistsError(self.path)
+            from framework.io import default_file_mode
+
+            os.chmod(self._tmp, default_file_mode())  # mkstemp makes 0600
             os.replace(self._tmp, self.path)
         except BaseException:
             self._tmp.unlink(missing_ok=True)

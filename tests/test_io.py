@@ -250,3 +250,13 @@ def test_gt_roundtrip_and_errors(tmp_path, two_box_scene):
     data["items"][1]["pose"] = [[1, 0, 0, 0]] * 4
     path.write_text(json.dumps(data))
     expect("gt.json", "items[1].pose", lambda: load_gt(path))
+
+
+def test_outputs_get_the_usual_file_mode(tmp_path):
+    import os
+    import stat
+
+    from framework.io import default_file_mode
+
+    out = write_result(tmp_path / "r.json", make_result())
+    assert stat.S_IMODE(os.stat(out).st_mode) == default_file_mode()  # not mkstemp's 0600
