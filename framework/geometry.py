@@ -90,30 +90,6 @@ def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5) -
     return cv2.merge([nx * scale, ny * scale, nz * scale])
 
 
-def normals_at_footprint(points: np.ndarray, valid: np.ndarray, fx: float, fy: float,
-                         fine_m: float = 0.002, ksize: int = 5) -> np.ndarray:
-    """Normals as :func:`normals_from_points`, computed on every 2nd pixel when pixels are finer
-    than ``fine_m`` (then the smoothing window still spans ~5 mm or more) and carried back to
-    every pixel: a quarter of the work at 1280x1024 from 2.4-3.2 m.
-
-    Returns
-    -------
-    (H, W, 3) float32; NaN at invalid pixels.
-    """
-    h, w = valid.shape
-    step = max(1, int(np.sqrt(valid.size / 20000)))
-    z = points[::step, ::step, 2][valid[::step, ::step]]
-    footprint = float(np.median(z)) / float(np.sqrt(fx * fy)) if z.size else np.inf
-    if not (footprint < fine_m) or min(h, w) < 64:
-        return normals_from_points(points, valid, ksize)
-    coarse = normals_from_points(np.ascontiguousarray(points[::2, ::2]), np.ascontiguousarray(valid[::2, ::2]),
-                                 max(3, ksize - 2))
-    full = np.repeat(np.repeat(coarse, 2, axis=0), 2, axis=1)[:h, :w]
-    full = np.ascontiguousarray(full)
-    full[~valid] = np.nan
-    return full
-
-
 def pixel_area_m2(points: np.ndarray, fx: float, fy: float) -> np.ndarray:
     """Projected metric area of each pixel: ``z^2 / (fx fy)`` square metres, the area a pixel
     covers on a plane facing the camera at depth z. Tilt is corrected per region (from the

@@ -78,7 +78,7 @@ class Capture:
     @cached_property
     def normals(self) -> np.ndarray:
         """(H, W, 3) float32 unit normals towards the camera, NaN where unknown."""
-        return geometry.normals_at_footprint(self.points, self.valid, self.camera.fx, self.camera.fy)
+        return geometry.normals_from_points(self.points, self.valid)
 
     @cached_property
     def pixel_area_m2(self) -> np.ndarray:
