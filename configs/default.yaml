@@ -18,6 +18,8 @@ classifier:
     box_min_area_m2: 0.016       # larger surfaces are boxed items, smaller ones product tops
     circle_min_radius_m: 0.008
     circle_max_radius_m: 0.07
+    seam_min_span: 0.8           # beyond the paper: split a box top at a side-to-side luminance
+                                 # seam at 1/2 or 1/3 of its length (cartons pressed together)
 
 routes:
   box:

@@ -82,6 +82,14 @@ class AreaCircle(Stage):
         product_min_lower_frac: float = Field(default=0.1, ge=0.0, le=1.0)
         """A product top stands out: at least this fraction of its border ring drops below it
         (shoulders, gaps between products); fragments lying among higher tops do not."""
+        seam_min_span: float = Field(default=0.0, ge=0.0, le=1.0)
+        """Beyond the paper: a box region is split where a luminance line crosses it from side to
+        side over at least this fraction of its width, at 1/2 (or 1/3, 2/3) of its length:
+        identical cartons pressed together with no depth seam. 0 disables it."""
+        seam_contrast: float = Field(default=0.1, gt=0.0, le=1.0)
+        """Intensity step (intensity in [0, 1]) that makes a seam pixel."""
+        seam_min_side_m: float = Field(default=0.1, gt=0.0, le=2.0)
+        """Each part of a split is at least this long."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
         """Beyond the paper: a small region without a circle is still a product top when it is a
         filled rectangle (a carton's top in a shrink-wrapped pack) with sides of at least this..."""
@@ -148,11 +156,14 @@ class AreaCircle(Stage):
         cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
         level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
+        seam_parts: list[int] = []
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
             elif regions.area_m2[i] >= p.box_min_area_m2:
                 labels[i] = BOX
+                if p.seam_min_span > 0:
+                    seam_parts.append(i)
                 if p.curved_min_deg > 0 and is_curved(capture, regions, int(regions.ids[i]), p):
                     labels[i] = CURVED
             elif not level[i]:
@@ -173,13 +184,35 @@ class AreaCircle(Stage):
                     labels[i] = PRODUCT_TOP  # a carton product's square top (shrink-wrapped packs)
         new_labels = refine_product_tops(regions, labels, circles, p.concentric_tol_m * f
                                                / np.maximum(regions.centroid[:, 2], 1e-6))
-        touched = regions.ids[np.array([lab == PRODUCT_TOP for lab in labels], dtype=bool)] if n else regions.ids
-        refined = regions.relabelled(new_labels, capture, touched)
+        split_ids: list[int] = []
+        next_id = int(new_labels.max()) + 1
+        for i in seam_parts:
+            parts = seam_split(capture, regions, int(regions.ids[i]), p, f)
+            if parts is None:
+                continue
+            pix, part = parts
+            flat = new_labels.reshape(-1)
+            flat[pix[part == 0]] = 0  # the seam itself belongs to no carton
+            for k in range(1, int(part.max()) + 1):
+                flat[pix[part == k]] = next_id
+                labels.append(BOX)
+                circles = np.vstack([circles, np.full((1, 3), np.nan)])
+                higher = np.append(higher, higher[i])
+                split_ids.append(next_id)
+                next_id += 1
+            split_ids.append(int(regions.ids[i]))
+        touched = regions.ids[np.array([lab == PRODUCT_TOP for lab in labels[:n]], dtype=bool)] if n else regions.ids
+        refined = regions.relabelled(new_labels, capture, np.concatenate([touched, np.array(split_ids, np.int64)]))
         pos = {int(r): i for i, r in enumerate(regions.ids)}
+        extra = n
+        for rid in split_ids:
+            if rid not in pos and rid >= int(regions.ids.max(initial=0)) + 1:
+                pos[rid] = extra
+                extra += 1
         idx = np.array([pos[int(r)] for r in refined.ids], dtype=np.int64)
         out_labels = tuple(labels[i] for i in idx)
         details = {"circle": circles[idx] if idx.size else np.zeros((0, 3)),
-                   "area_m2": regions.area_m2[idx] if idx.size else np.zeros(0),
+                   "area_m2": refined.area_m2,
                    "border_higher_frac": higher[idx] if idx.size else np.zeros(0)}
         return Classification(regions=refined, labels=out_labels, details=details)
 
@@ -419,6 +452,62 @@ def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_
         support, coverage = circle_evidence(filled, outline_dist, (cx, cy, r), tol_px)
         if support >= min_edge_support and coverage >= min_coverage:
             return cx + a0, cy + b0, r
+    return None
+
+
+def seam_split(capture: Capture, regions: Regions, rid: int, p: AreaCircle.Params,
+               f: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Split a box region at luminance lines that cross it side to side at 1/2 or at 1/3 and
+    2/3 of its length (identical cartons pressed together): ``(pixels, part)`` with part 1..k
+    per pixel, or None.
+
+    A seam is a 1-pixel band across the region's minimum-area rectangle, perpendicular to one of
+    its axes, in which at least ``seam_min_span`` of the pixels have an intensity gradient of at
+    least ``seam_contrast``; each part must be ``seam_min_side_m`` long.
+    """
+    pix = regions.pixels(rid)
+    if pix.size < 100:
+        return None
+    h, w = regions.labels.shape
+    vv, uu = np.divmod(pix, w)
+    i = regions.index_of[rid]
+    u0, v0, u1, v1 = (int(x) for x in regions.bbox[i])
+    a0, b0, a1, b1 = max(0, u0 - 2), max(0, v0 - 2), min(w, u1 + 3), min(h, v1 + 3)
+    crop = np.ascontiguousarray(capture.intensity[b0:b1, a0:a1], dtype=np.float32)
+    gx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
+    gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
+    strong = (cv2.magnitude(gx, gy) >= p.seam_contrast * 32.0)[vv - b0, uu - a0]
+    xy = np.stack([uu, vv], axis=1).astype(np.float32)
+    (cx, cy), (ra, rb), ang = cv2.minAreaRect(xy)
+    th = np.radians(ang)
+    axes = ((np.cos(th), np.sin(th), ra), (-np.sin(th), np.cos(th), rb))
+    z = float(regions.centroid[i, 2])
+    min_side_px = p.seam_min_side_m * f / z if z > 0 else np.inf
+    for ex, ey, extent in axes:
+        t = (uu - cx) * ex + (vv - cy) * ey
+        bins = np.round(t - t.min()).astype(np.int64)
+        count = np.bincount(bins)
+        frac = np.bincount(bins, weights=strong.astype(np.float64), minlength=count.size) / np.maximum(count, 1)
+        # a seam band only counts where the region is wide (not at its ends)
+        frac[count < 0.5 * count.max()] = 0.0
+        for k in (2, 3):
+            if extent / k < min_side_px:
+                continue
+            cuts = []
+            for j in range(1, k):
+                centre = (j / k - 0.5) * extent - t.min()  # in bins: the rectangle spans +-extent/2
+                lo = int(max(0, np.floor(centre - 0.05 * extent)))
+                hi = int(min(frac.size, np.ceil(centre + 0.05 * extent) + 1))
+                if hi <= lo:
+                    break
+                best = lo + int(np.argmax(frac[lo:hi]))
+                if frac[best] < p.seam_min_span:
+                    break
+                cuts.append(best)
+            if len(cuts) == k - 1:
+                part = (np.searchsorted(np.array(cuts), bins, side="right") + 1).astype(np.int64)
+                part[np.isin(bins, cuts)] = 0  # the seam pixels belong to no part
+                return pix, part
     return None
 
 

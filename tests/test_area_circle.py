@@ -198,3 +198,44 @@ def test_noisy_floor_is_still_support():
     _, low_noise = border_height_fractions(cap, regions, p.support_ring_m, p.support_step_m, 12, 3.0)
     # the floor's ring (next to the box) drops below a fixed 20 mm by noise alone, not below 3 sigma
     assert low_fixed[1] > 0.03 and low_noise[1] < 0.005
+
+
+def _two_cartons(seam: bool, stripes: bool = False):
+    """Two identical 0.26 x 0.18 m cartons pressed together (no gap, same height) as one region;
+    optionally a dark 2 px seam line across the joint in the intensity image."""
+    a = sb.BoxTop(-0.09, 0.0, 0.18, 0.26, 0.4, stripes=stripes)
+    b = sb.BoxTop(0.09, 0.0, 0.18, 0.26, 0.4, stripes=stripes)
+    scene = sb.Scene(boxes=[a, b])
+    cap = sb.render(scene, CAM, intensity_noise=0.01)
+    truth = sb.label_image(scene, CAM)
+    inten = cap.intensity.copy()
+    if seam:
+        u_seam = int(round(CAM.cx))  # x = 0 at the image centre column
+        inten[:, u_seam - 1:u_seam + 1] *= 0.4
+    cap = Capture(intensity=inten, points=cap.points, camera=cap.camera)
+    labels = np.where(truth > 0, 1, 2).astype(np.int32)  # both cartons one region, floor 2
+    return cap, truth, Regions.from_labels(labels, cap)
+
+
+def test_cartons_pressed_together_split_at_their_luminance_seam():
+    cap, truth, regions = _two_cartons(seam=True)
+    cls = AreaCircle(AreaCircle.Params(seam_min_span=0.8)).classify(cap, regions)
+    boxes = [int(r) for r, lab in zip(cls.regions.ids, cls.labels, strict=True) if lab == "box"]
+    assert len(boxes) == 2
+    for k in (1, 2):  # each part is one carton
+        part = cls.regions.labels == boxes[k - 1]
+        iou = [(part & (truth == j)).sum() / (part | (truth == j)).sum() for j in (1, 2)]
+        assert max(iou) > 0.9
+    # off by default, and no seam line: one box
+    assert list(AreaCircle().classify(cap, regions).labels).count("box") == 1
+    cap2, _, regions2 = _two_cartons(seam=False)
+    assert list(AreaCircle(AreaCircle.Params(seam_min_span=0.8)).classify(cap2, regions2).labels).count("box") == 1
+
+
+def test_printed_stripes_do_not_split_a_carton():
+    box = sb.BoxTop(0.0, 0.0, 0.36, 0.26, 0.4, stripes=True)
+    scene = sb.Scene(boxes=[box])
+    cap = sb.render(scene, CAM)
+    labels = np.where(sb.label_image(scene, CAM) > 0, 1, 2).astype(np.int32)
+    cls = AreaCircle(AreaCircle.Params(seam_min_span=0.8)).classify(cap, Regions.from_labels(labels, cap))
+    assert list(cls.labels).count("box") == 1
