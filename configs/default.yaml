@@ -20,6 +20,7 @@ classifier:
     circle_max_radius_m: 0.07
     seam_min_span: 0.8           # beyond the paper: split a box top at a side-to-side luminance
                                  # seam at 1/2 or 1/3 of its length (cartons pressed together)
+    seam_min_side_m: 0.15        # each carton of such a split is at least 15 cm long
 
 routes:
   box:
@@ -34,6 +35,8 @@ routes:
         link_distance_m: 0.15    # tops closer than this are linked
         tolerance_rel: 0.05      # cut edges more than 5% (at least 4 mm) off the median spacing
         min_pack_products: 3     # fewer linked tops are film or a broken pack, not a pickable pack
+        lattice_prior: true      # beyond the paper: split a pack whose lattice is a whole multiple
+                                 # of the lattice other packs of its spacing show (packs pressed together)
     pose: {plugin: plane_ransac}
   noise: drop                    # small regions without a circle (film fragments)
   support: drop                  # floor and pallet deck: never offered as items

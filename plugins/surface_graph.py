@@ -219,6 +219,13 @@ class SurfaceGraphGrouper(Stage):
         """Median cut: the allowed deviation is never below this (centroid measurement noise)."""
         min_pack_products: int = Field(default=1, ge=1)
         """Packs with fewer tops are dropped; 1 keeps a lone product as a pickable item."""
+        lattice_prior: bool = False
+        """Beyond the paper: same-type packs in one scene share a lattice (e.g. 3 x 2). A pack
+        whose complete lattice is a whole multiple of the lattice that the other packs of its
+        spacing show (e.g. 3 x 4 = two 3 x 2) is split into those packs: packs pressed together
+        without a gap, which the centre spacing alone cannot tell apart."""
+        lattice_min_support: int = Field(default=1, ge=1)
+        """Packs that must show a lattice before it is used to split others (``lattice_prior``)."""
 
     params: Params
 
@@ -250,6 +257,7 @@ class SurfaceGraphGrouper(Stage):
         tolerances: list[float] = []
         kept_edges: list[np.ndarray] = []
         cut_edges: list[np.ndarray] = []
+        packs: list[tuple[PackSplit, float, np.ndarray]] = []
         for nodes, plane_n in layers:
             lp, ll = _sub_edges(nodes, pairs, lengths)
             cand = near_neighbour_mask(n, lp, ll, p.neighbour_factor)
@@ -261,11 +269,14 @@ class SurfaceGraphGrouper(Stage):
                     kept[split.edges] = True
                     if len(split.nodes) < p.min_pack_products:
                         continue
+                    packs.append((split, layer_spacing, plane_n))
                     groups.append(self._make_group(split, ids, centres, areas, lp, ll, layer_spacing, plane_n))
                     medians.append(split.median_m)
                     tolerances.append(split.tolerance_m)
             kept_edges.append(lp[kept])
             cut_edges.append(lp[~kept])
+        if p.lattice_prior and len(groups) > 1:
+            groups, medians, tolerances = self.split_by_lattice(groups, medians, tolerances, packs, centres)
 
         order = np.argsort([min(g.region_ids) for g in groups], kind="stable")
         groups = [groups[i] for i in order]
@@ -339,6 +350,46 @@ class SurfaceGraphGrouper(Stage):
                 todo.extend(parts)
         return out
 
+    def split_by_lattice(self, groups: list[Group], medians: list[float], tolerances: list[float],
+                         packs: list[tuple[PackSplit, float, np.ndarray]], centres: np.ndarray,
+                         ) -> tuple[list[Group], list[float], list[float]]:
+        """Split packs whose complete lattice is a whole multiple of the lattice most other packs
+        of the same spacing show (see ``lattice_prior``)."""
+        p = self.params
+        lat = [pack_lattice(centres[split.nodes], g.info["spacing_m"], plane_n)
+               for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
+        spacing = np.array([g.info["spacing_m"] for g in groups])
+        out_g: list[Group] = []
+        out_m: list[float] = []
+        out_t: list[float] = []
+        for i, g in enumerate(groups):
+            parts = None
+            if lat[i] is not None:
+                same = [j for j in range(len(groups)) if j != i and lat[j] is not None
+                        and abs(spacing[j] - spacing[i]) <= max(p.tolerance_floor_m, p.tolerance_rel * spacing[i])]
+                shapes = [tuple(sorted(lat[j][0])) for j in same]
+                # a lattice that another pack shows is a pack size, not packs pressed together
+                if tuple(sorted(lat[i][0])) not in shapes:
+                    units = sorted({u for u in shapes if u[0] * u[1] >= 2 and shapes.count(u) >= p.lattice_min_support},
+                                   key=lambda d: -(d[0] * d[1]))
+                    parts = lattice_split(lat[i][0], lat[i][1], units)
+            if parts is None:
+                out_g.append(g)
+                out_m.append(medians[i])
+                out_t.append(tolerances[i])
+                continue
+            rid = np.array(g.region_ids)
+            cen = np.asarray(g.info["centres_m"])
+            for k in np.unique(parts):
+                sel = parts == k
+                info = dict(g.info)
+                info["centres_m"] = cen[sel].copy()
+                info["split_by"] = "lattice_prior"
+                out_g.append(Group(region_ids=tuple(int(r) for r in rid[sel]), info=info))
+                out_m.append(medians[i])
+                out_t.append(tolerances[i])
+        return out_g, out_m, out_t
+
     def _make_group(self, split: PackSplit, ids: np.ndarray, centres: np.ndarray, areas: np.ndarray,
                     pairs: np.ndarray, lengths: np.ndarray, layer_spacing: float,
                     plane_n: np.ndarray) -> Group:
@@ -356,6 +407,63 @@ class SurfaceGraphGrouper(Stage):
                 "plane_normal": np.asarray(plane_n, dtype=np.float64), "median_m": split.median_m,
                 "tolerance_m": split.tolerance_m}
         return Group(region_ids=tuple(int(r) for r in ids[nodes]), info=info)
+
+
+def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
+                 ) -> tuple[tuple[int, int], np.ndarray] | None:
+    """Lattice of a pack's product centres: ``((n_a, n_b), (K, 2) int indices)`` along the axes
+    of their minimum-area rectangle in the pack's plane, or None unless every lattice site holds
+    exactly one product (a complete rectangular pack).
+
+    Parameters
+    ----------
+    centres : (K, 3) product-top centres, metres.
+    spacing : centre spacing, metres.
+    plane_n : (3,) pack plane normal.
+    """
+    import cv2
+
+    k = len(centres)
+    if k < 2 or not np.isfinite(spacing) or spacing <= 0:
+        return None
+    n = np.asarray(plane_n, dtype=np.float64)
+    e1 = np.cross(n, [0.0, 1.0, 0.0] if abs(n[1]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    xy = np.stack([(centres - centres.mean(0)) @ e1, (centres - centres.mean(0)) @ e2], axis=1)
+    (_, _), (_, _), ang = cv2.minAreaRect(xy.astype(np.float32))
+    th = np.radians(ang)
+    a = xy @ np.array([np.cos(th), np.sin(th)])
+    b = xy @ np.array([-np.sin(th), np.cos(th)])
+    ia = np.round((a - a.min()) / spacing).astype(np.int64)
+    ib = np.round((b - b.min()) / spacing).astype(np.int64)
+    # every centre must sit on its site (within a quarter spacing) and every site be filled once
+    if np.abs((a - a.min()) / spacing - ia).max() > 0.25 or np.abs((b - b.min()) / spacing - ib).max() > 0.25:
+        return None
+    dims = (int(ia.max()) + 1, int(ib.max()) + 1)
+    if dims[0] * dims[1] != k or len(set(zip(ia.tolist(), ib.tolist(), strict=True))) != k:
+        return None
+    return dims, np.stack([ia, ib], axis=1)
+
+
+def lattice_split(dims: tuple[int, int], idx: np.ndarray, units: list[tuple[int, int]]) -> np.ndarray | None:
+    """Part index per product when a ``dims`` lattice is a whole multiple (>= 2) of one of the
+    ``units`` (sorted dims, largest first) along one axis; None when none fits.
+
+    Parameters
+    ----------
+    dims : (n_a, n_b) of the pack.
+    idx : (K, 2) lattice indices of its products.
+    units : candidate pack lattices as sorted (small, large) pairs.
+    """
+    na, nb = dims
+    for u in units:
+        for ua, ub in {u, u[::-1]}:
+            if nb == ub and na % ua == 0 and na // ua >= 2:
+                return idx[:, 0] // ua
+            if na == ua and nb % ub == 0 and nb // ub >= 2:
+                return idx[:, 1] // ub
+    return None
 
 
 def _sub_edges(nodes: np.ndarray, pairs: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

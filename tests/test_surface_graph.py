@@ -167,3 +167,38 @@ def test_helpers():
     assert inl.tolist() == [False] * 3 + [True] * 17
     np.testing.assert_allclose(normal, [0, 0, -1], atol=1e-9)
     assert offset == pytest.approx(2.5)
+
+
+def test_lattice_prior_splits_packs_pressed_together_that_other_packs_size():
+    """Beyond the paper: a 2x3 pack stands apart; two more 2x3 packs touch exactly aligned (one
+    2x6 lattice). The lone pack's lattice splits the pair; without the prior they stay merged."""
+    cam = sb.camera(480, 320, fx=500.0)
+    lone = sb.pack(-0.35, 0.0, 2, 3, CAN_S, 0.015, 0.30)
+    pair = sb.pack(0.15, 0.0, 2, 6, CAN_S, 0.015, 0.30)  # two 2x3 packs with no gap
+    scene = sb.Scene(discs=lone + pair)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    ids = tuple(int(r) for r in regions.ids)
+    plain = SurfaceGraphGrouper().group(cap, regions, ids)
+    assert sorted(len(g.region_ids) for g in plain.groups) == [6, 12]
+    prior = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(lattice_prior=True)).group(cap, regions, ids)
+    assert sorted(len(g.region_ids) for g in prior.groups) == [6, 6, 6]
+    for g in prior.groups:  # each part is a 2x3 block: 3 columns of 66 mm, 2 rows
+        c = g.info["centres_m"]
+        assert np.ptp(c[:, 0]) == pytest.approx(2 * CAN_S, abs=0.004)
+        assert np.ptp(c[:, 1]) == pytest.approx(CAN_S, abs=0.004)
+
+
+def test_lattice_prior_keeps_a_pack_size_that_another_pack_shows():
+    """Two separate 2x6 packs and one 2x3: the 2x6 lattice is a pack size seen twice, so neither
+    2x6 pack is split although it is a multiple of the 2x3."""
+    cam = sb.camera(560, 400, fx=500.0)
+    a = sb.pack(-0.25, -0.12, 2, 6, CAN_S, 0.015, 0.30)
+    b = sb.pack(-0.25, 0.12, 2, 6, CAN_S, 0.015, 0.30)
+    c = sb.pack(0.35, 0.0, 2, 3, CAN_S, 0.015, 0.30)
+    scene = sb.Scene(discs=a + b + c)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    out = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(lattice_prior=True)).group(
+        cap, regions, tuple(int(r) for r in regions.ids))
+    assert sorted(len(g.region_ids) for g in out.groups) == [6, 12, 12]
