@@ -105,56 +105,21 @@ def box_gt(item_id: str, box: BoxTop, camera_height_m: float, category: str = "b
                            size=(sx, sy, box.height_m))
 
 
-def render(scene: Scene, cam: Camera | None = None, depth_noise_m: float = 0.0005,
-           intensity_noise: float = 0.01, seed: int = 0) -> Capture:
-    """Ray-cast the height-field scene into a Capture (float32 intensity in [0, 1], points)."""
-    cam = cam or camera()
-    rng = np.random.default_rng(seed)
-    h, w = cam.height, cam.width
-    u = (np.arange(w) - cam.cx) / cam.fx
-    v = (np.arange(h) - cam.cy) / cam.fy
-    du, dv = np.meshgrid(u, v)
-    H = scene.camera_height_m
-    depth = np.full((h, w), H)
-    albedo = np.full((h, w), scene.floor_albedo)
-    for b in scene.boxes:
-        z = H - b.height_m
-        px, py = du * z - b.x, dv * z - b.y
-        c, s = np.cos(np.radians(b.yaw_deg)), np.sin(np.radians(b.yaw_deg))
-        lx, ly = c * px + s * py, -s * px + c * py
-        zz = np.full((h, w), z)
-        if b.edge_radius_m > 0:
-            r = b.edge_radius_m
-            d = np.clip(np.minimum(b.size_x / 2 - np.abs(lx), b.size_y / 2 - np.abs(ly)), 0, r)
-            zz = z + r - np.sqrt(r * r - (r - d) ** 2)
-        hit = (np.abs(lx) <= b.size_x / 2) & (np.abs(ly) <= b.size_y / 2) & (zz < depth)
-        depth[hit] = zz[hit]
-        tex = np.full((h, w), b.albedo)
-        if b.stripes:
-            band = (np.floor((ly + b.size_y / 2) / 0.02) % 3 == 0) & (np.abs(lx) < b.size_x * 0.35)
-            tex[band] = b.albedo * 0.25
-        albedo[hit] = tex[hit]
-    for d in scene.discs:
-        z = H - d.height_m
-        r2 = (du * z - d.x) ** 2 + (dv * z - d.y) ** 2
-        hit = (r2 <= d.radius_m ** 2) & (r2 >= d.inner_radius_m ** 2) & (z < depth)
-        depth[hit] = z
-        albedo[hit] = d.albedo
-    depth = depth + rng.normal(0.0, depth_noise_m, depth.shape)
-    points = np.stack([du * depth, dv * depth, depth], axis=2).astype(np.float32)
-    intensity = np.clip(albedo + rng.normal(0.0, intensity_noise, albedo.shape), 0, 1).astype(np.float32)
-    return Capture(intensity=intensity, points=points, camera=cam, name="test-scene")
+def _ray_cast(scene: Scene, cam: Camera):
+    """The height-field ray cast shared by :func:`render` and :func:`label_image`.
 
-
-def label_image(scene: Scene, cam: Camera | None = None) -> np.ndarray:
-    """(H, W) int32 ground-truth labels of :func:`render`'s top faces (same hit logic): box
-    ``k`` is label ``k + 1``, disc ``k`` is ``len(scene.boxes) + k + 1``, the floor 0."""
-    cam = cam or camera()
+    Returns
+    -------
+    du, dv : (H, W) ray directions x/z, y/z; depth : (H, W) z of the nearest top (floor = camera
+    height); label : (H, W) int32, box k -> k + 1, disc k -> len(boxes) + k + 1, floor 0;
+    albedo : (H, W) surface albedo (printed stripes included).
+    """
     h, w = cam.height, cam.width
     du, dv = np.meshgrid((np.arange(w) - cam.cx) / cam.fx, (np.arange(h) - cam.cy) / cam.fy)
     H = scene.camera_height_m
     depth = np.full((h, w), H)
-    labels = np.zeros((h, w), dtype=np.int32)
+    label = np.zeros((h, w), dtype=np.int32)
+    albedo = np.full((h, w), scene.floor_albedo)
     for k, b in enumerate(scene.boxes):
         z = H - b.height_m
         px, py = du * z - b.x, dv * z - b.y
@@ -167,11 +132,35 @@ def label_image(scene: Scene, cam: Camera | None = None) -> np.ndarray:
             zz = z + r - np.sqrt(r * r - (r - d) ** 2)
         hit = (np.abs(lx) <= b.size_x / 2) & (np.abs(ly) <= b.size_y / 2) & (zz < depth)
         depth[hit] = zz[hit]
-        labels[hit] = k + 1
+        label[hit] = k + 1
+        tex = np.full((h, w), b.albedo)
+        if b.stripes:
+            band = (np.floor((ly + b.size_y / 2) / 0.02) % 3 == 0) & (np.abs(lx) < b.size_x * 0.35)
+            tex[band] = b.albedo * 0.25
+        albedo[hit] = tex[hit]
     for k, d in enumerate(scene.discs):
         z = H - d.height_m
         r2 = (du * z - d.x) ** 2 + (dv * z - d.y) ** 2
         hit = (r2 <= d.radius_m ** 2) & (r2 >= d.inner_radius_m ** 2) & (z < depth)
         depth[hit] = z
-        labels[hit] = len(scene.boxes) + k + 1
-    return labels
+        label[hit] = len(scene.boxes) + k + 1
+        albedo[hit] = d.albedo
+    return du, dv, depth, label, albedo
+
+
+def render(scene: Scene, cam: Camera | None = None, depth_noise_m: float = 0.0005,
+           intensity_noise: float = 0.01, seed: int = 0) -> Capture:
+    """Ray-cast the height-field scene into a Capture (float32 intensity in [0, 1], points)."""
+    cam = cam or camera()
+    rng = np.random.default_rng(seed)
+    du, dv, depth, _, albedo = _ray_cast(scene, cam)
+    depth = depth + rng.normal(0.0, depth_noise_m, depth.shape)
+    points = np.stack([du * depth, dv * depth, depth], axis=2).astype(np.float32)
+    intensity = np.clip(albedo + rng.normal(0.0, intensity_noise, albedo.shape), 0, 1).astype(np.float32)
+    return Capture(intensity=intensity, points=points, camera=cam, name="test-scene")
+
+
+def label_image(scene: Scene, cam: Camera | None = None) -> np.ndarray:
+    """(H, W) int32 ground-truth labels of :func:`render`'s top faces (same hit logic): box
+    ``k`` is label ``k + 1``, disc ``k`` is ``len(scene.boxes) + k + 1``, the floor 0."""
+    return _ray_cast(scene, cam or camera())[3]
