@@ -9,7 +9,7 @@ into the new one); a route replaced by ``drop`` (or back) is replaced whole.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -310,20 +310,29 @@ def validate(merged: dict[str, Any], files: tuple[str, ...],
     try:
         cfg = PipelineConfig.model_validate(merged)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = tuple(err["loc"])
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            *parent, bad = loc
-            allowed = _allowed_keys(tuple(parent))
-            msg = f"unknown key {short_repr(bad)}{did_you_mean(str(bad), allowed)}"
-            if allowed:
-                msg += f"; allowed: {', '.join(allowed)}"
-        elif err["type"] == "missing":
-            msg = "required key is missing"
-        more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
-        raise ConfigError(msg + more, draft.file_for(loc), format_loc(_clean_loc(loc))) from None
+        loc, msg = describe_validation_error(exc, _allowed_keys, noun="key")
+        raise ConfigError(msg, draft.file_for(loc), format_loc(_clean_loc(loc))) from None
     return LoadedConfig(config=cfg, files=files, merged=merged, provenance=prov)
+
+
+def describe_validation_error(exc: ValidationError, allowed_for: Callable[[tuple[Any, ...]], list[str]],
+                              noun: str = "key") -> tuple[tuple[Any, ...], str]:
+    """The first error of a pydantic validation as ``(location, one-line message)``: an unknown
+    ``noun`` gets a did-you-mean and the allowed names (``allowed_for(parent location)``), a
+    missing one says so, and the count of further errors is appended."""
+    err = exc.errors()[0]
+    loc = tuple(err["loc"])
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        *parent, bad = loc
+        allowed = allowed_for(tuple(parent))
+        msg = f"unknown {noun} {short_repr(bad)}{did_you_mean(str(bad), allowed)}"
+        if allowed:
+            msg += f"; allowed: {', '.join(allowed)}"
+    elif err["type"] == "missing":
+        msg = f"required {noun} is missing"
+    more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
+    return loc, msg + more
 
 
 def _clean_loc(loc: tuple[Any, ...]) -> tuple[Any, ...]:

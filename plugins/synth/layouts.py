@@ -19,7 +19,7 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from framework.config import format_loc, parse_yaml
+from framework.config import describe_validation_error, format_loc, parse_yaml
 from framework.errors import ConfigError
 from framework.registry import did_you_mean
 from plugins.synth.sensor import SENSOR_PROFILES, camera_for
@@ -264,21 +264,10 @@ def layout_from_data(data: Any, path: str, text: str = "") -> Layout:
     try:
         return Layout.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = tuple(err["loc"])
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            *parent, bad = loc
-            allowed = _fields_of(tuple(parent))
-            msg = f"unknown field {bad!r}{did_you_mean(str(bad), allowed)}"
-            if allowed:
-                msg += f"; allowed: {', '.join(allowed)}"
-        elif err["type"] == "missing":
-            msg = "required field is missing"
+        loc, msg = describe_validation_error(exc, _fields_of, noun="field")
         line = _line_of(text, loc) if text else None
         where = format_loc(loc) + (f" (line {line})" if line else "")
-        more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
-        raise LayoutError(msg + more, path, where) from None
+        raise LayoutError(msg, path, where) from None
 
 
 def load_layout(path: str | Path) -> Layout:
