@@ -18,8 +18,10 @@ classifier:
     box_min_area_m2: 0.016       # larger surfaces are boxed items, smaller ones product tops
     circle_min_radius_m: 0.008
     circle_max_radius_m: 0.07
-    seam_min_span: 0.8           # beyond the paper: split a box top at a side-to-side luminance
-                                 # seam at 1/2 or 1/3 of its length (cartons pressed together)
+    seam_min_span: 0.8           # beyond the paper: split a box top into equal parts at seams
+                                 # (luminance steps or dropouts) crossing it side to side
+                                 # (identical cartons pressed together)
+    seam_repeat_min_ncc: 0.5     # ... or, with no seam, where its print repeats with that period
     seam_min_side_m: 0.15        # each carton of such a split is at least 15 cm long
 
 routes:

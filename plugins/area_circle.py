@@ -45,6 +45,7 @@ from framework.geometry import masked_box_filter
 from framework.hookspecs import hookimpl
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Capture, Classification, Regions
+from plugins.carton_seams import SeamRule, split_at_seams
 
 BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
 CURVED = "curved"
@@ -83,13 +84,23 @@ class AreaCircle(Stage):
         """A product top stands out: at least this fraction of its border ring drops below it
         (shoulders, gaps between products); fragments lying among higher tops do not."""
         seam_min_span: float = Field(default=0.0, ge=0.0, le=1.0)
-        """Beyond the paper: a box region is split where a luminance line crosses it from side to
-        side over at least this fraction of its width, at 1/2 (or 1/3, 2/3) of its length:
-        identical cartons pressed together with no depth seam. 0 disables it."""
+        """Beyond the paper: a box region is split where seam lines (a luminance step or depth
+        dropouts) cross it from side to side over at least this fraction of its width, at equal
+        fractions of its length: identical cartons pressed together with no depth seam. 0
+        disables it."""
         seam_contrast: float = Field(default=0.1, gt=0.0, le=1.0)
         """Intensity step (intensity in [0, 1]) that makes a seam pixel."""
         seam_min_side_m: float = Field(default=0.1, gt=0.0, le=2.0)
         """Each part of a split is at least this long."""
+        seam_max_parts: int = Field(default=6, ge=2, le=20)
+        """Most equal parts one box region may be split into at seams."""
+        seam_max_turn_deg: float = Field(default=1.5, ge=0.0, le=10.0)
+        """Seams are searched turned by up to this angle from the region's rectangle axes."""
+        seam_repeat_min_ncc: float = Field(default=0.0, ge=0.0, le=1.0)
+        """Beyond the paper, 0 = off: a box region with no seam is still split into ``k`` equal
+        parts when its print repeats with that period (identical cartons pressed together with no
+        visible gap): every part must match the first with at least this normalised
+        cross-correlation of the high-passed intensity."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
         """Beyond the paper: a small region without a circle is still a product top when it is a
         filled rectangle (a carton's top in a shrink-wrapped pack) with sides of at least this..."""
@@ -157,6 +168,9 @@ class AreaCircle(Stage):
         level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
         seam_parts: list[int] = []
+        seam_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.seam_min_side_m,
+                             max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
+                             repeat_min_ncc=p.seam_repeat_min_ncc)
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
@@ -187,7 +201,7 @@ class AreaCircle(Stage):
         split_ids: list[int] = []
         next_id = int(new_labels.max()) + 1
         for i in seam_parts:
-            parts = seam_split(capture, regions, int(regions.ids[i]), p, f)
+            parts = split_at_seams(capture, regions, int(regions.ids[i]), seam_rule, f)
             if parts is None:
                 continue
             pix, part = parts
@@ -452,62 +466,6 @@ def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_
         support, coverage = circle_evidence(filled, outline_dist, (cx, cy, r), tol_px)
         if support >= min_edge_support and coverage >= min_coverage:
             return cx + a0, cy + b0, r
-    return None
-
-
-def seam_split(capture: Capture, regions: Regions, rid: int, p: AreaCircle.Params,
-               f: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """Split a box region at luminance lines that cross it side to side at 1/2 or at 1/3 and
-    2/3 of its length (identical cartons pressed together): ``(pixels, part)`` with part 1..k
-    per pixel, or None.
-
-    A seam is a 1-pixel band across the region's minimum-area rectangle, perpendicular to one of
-    its axes, in which at least ``seam_min_span`` of the pixels have an intensity gradient of at
-    least ``seam_contrast``; each part must be ``seam_min_side_m`` long.
-    """
-    pix = regions.pixels(rid)
-    if pix.size < 100:
-        return None
-    h, w = regions.labels.shape
-    vv, uu = np.divmod(pix, w)
-    i = regions.index_of[rid]
-    u0, v0, u1, v1 = (int(x) for x in regions.bbox[i])
-    a0, b0, a1, b1 = max(0, u0 - 2), max(0, v0 - 2), min(w, u1 + 3), min(h, v1 + 3)
-    crop = np.ascontiguousarray(capture.intensity[b0:b1, a0:a1], dtype=np.float32)
-    gx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
-    gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
-    strong = (cv2.magnitude(gx, gy) >= p.seam_contrast * 32.0)[vv - b0, uu - a0]
-    xy = np.stack([uu, vv], axis=1).astype(np.float32)
-    (cx, cy), (ra, rb), ang = cv2.minAreaRect(xy)
-    th = np.radians(ang)
-    axes = ((np.cos(th), np.sin(th), ra), (-np.sin(th), np.cos(th), rb))
-    z = float(regions.centroid[i, 2])
-    min_side_px = p.seam_min_side_m * f / z if z > 0 else np.inf
-    for ex, ey, extent in axes:
-        t = (uu - cx) * ex + (vv - cy) * ey
-        bins = np.round(t - t.min()).astype(np.int64)
-        count = np.bincount(bins)
-        frac = np.bincount(bins, weights=strong.astype(np.float64), minlength=count.size) / np.maximum(count, 1)
-        # a seam band only counts where the region is wide (not at its ends)
-        frac[count < 0.5 * count.max()] = 0.0
-        for k in (2, 3):
-            if extent / k < min_side_px:
-                continue
-            cuts = []
-            for j in range(1, k):
-                centre = (j / k - 0.5) * extent - t.min()  # in bins: the rectangle spans +-extent/2
-                lo = int(max(0, np.floor(centre - 0.05 * extent)))
-                hi = int(min(frac.size, np.ceil(centre + 0.05 * extent) + 1))
-                if hi <= lo:
-                    break
-                best = lo + int(np.argmax(frac[lo:hi]))
-                if frac[best] < p.seam_min_span:
-                    break
-                cuts.append(best)
-            if len(cuts) == k - 1:
-                part = (np.searchsorted(np.array(cuts), bins, side="right") + 1).astype(np.int64)
-                part[np.isin(bins, cuts)] = 0  # the seam pixels belong to no part
-                return pix, part
     return None
 
 

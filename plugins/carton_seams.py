@@ -1,0 +1,267 @@
+"""Beyond the paper: split a box surface that is really several identical cartons pressed
+together (no gap, so no depth edge and often no luminance edge between them).
+
+Two cues, both in pixels of the capture but with metric part lengths:
+
+* **seams**: a line crossing the surface side to side at an equal fraction of its length, made of
+  luminance steps or depth dropouts (the sensor loses a thin gap between cartons);
+* **repeated print** (optional): the surface's high-passed intensity repeats with the period of
+  an equal split (identical cartons carry identical print; a plain carton's texture is noise and
+  does not correlate).
+
+Frames: pixel coordinates ``(u, v)`` of the capture; ``pix`` are flat indices ``v * width + u``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from framework.types import Capture, Regions
+
+_SCHARR_STEP = 32.0  # Scharr 3x3 response to a unit intensity step per pixel
+_TURN_STEP_DEG = 0.25  # angular step of the seam search
+_CUT_WINDOW = 0.05  # a cut is searched within this fraction of the length around its position
+_SEAM_PROMINENCE = 0.3  # a seam band's evidence exceeds the median of its search window by this
+_REPEAT_MARGIN = 0.06  # the print of a part is compared without this fraction at each border
+_REPEAT_SHIFT = 0.05  # parts may be offset by this fraction of their length (gaps, misalignment)
+_HIGHPASS_M = 0.01  # print is compared after removing shading smoother than this (metres)
+
+
+@dataclass(frozen=True)
+class SeamRule:
+    """When a box surface is split (see :class:`plugins.area_circle.AreaCircle.Params`)."""
+
+    min_span: float
+    """Fraction of a seam line that must show evidence."""
+    contrast: float
+    """Intensity step (intensity in [0, 1]) that makes a seam pixel."""
+    min_side_m: float
+    """Each part is at least this long."""
+    max_parts: int = 6
+    """Most equal parts of one split."""
+    max_turn_deg: float = 1.5
+    """Seams are searched turned by up to this angle from the surface's rectangle axes."""
+    repeat_min_ncc: float = 0.0
+    """Normalised cross-correlation of every part's print with the first one's that splits a
+    surface without a seam; 0 disables the repeated-print cue."""
+
+
+@dataclass(frozen=True)
+class _Surface:
+    """One surface's pixels in its bounding crop, with the minimum-area rectangle of its
+    hole-filled mask (crop pixel coordinates)."""
+
+    uu: np.ndarray
+    vv: np.ndarray
+    fu: np.ndarray
+    fv: np.ndarray
+    a0: int
+    b0: int
+    a1: int
+    b1: int
+    centre: tuple[float, float]
+    extents: tuple[float, float]
+    angle_rad: float
+
+    def axis(self, which: int, turn_rad: float = 0.0) -> np.ndarray:
+        a = self.angle_rad + which * np.pi / 2 + turn_rad
+        return np.array([np.cos(a), np.sin(a)])
+
+    def positions(self, axis: np.ndarray) -> np.ndarray:
+        """(P,) position of every surface pixel along ``axis``, pixels from the rectangle centre."""
+        return (self.uu - self.a0 - self.centre[0]) * axis[0] + (self.vv - self.b0 - self.centre[1]) * axis[1]
+
+
+def split_at_seams(capture: Capture, regions: Regions, rid: int, rule: SeamRule,
+                   f: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Split a box region again and again (a 2x2 block of cartons is split along both axes):
+    ``(pixels, part)`` with the region's flat pixel indices and part 1..k per pixel (0 on a
+    seam), or None when it is one carton. ``f`` is the focal length in pixels."""
+    pix = regions.pixels(rid)
+    z = float(regions.centroid[regions.index_of[rid], 2])
+    if pix.size < 100 or not z > 0:
+        return None
+    px_per_m = f / z
+    part = np.ones(pix.size, np.int64)
+    todo, n_parts = [1], 1
+    while todo:
+        k = todo.pop()
+        sel = np.nonzero(part == k)[0]
+        sub = split_once(capture, regions.labels.shape, pix[sel], px_per_m, rule)
+        if sub is None:
+            continue
+        n_new = int(sub.max())
+        part[sel] = np.where(sub == 1, k, np.where(sub > 1, sub + n_parts - 1, 0))
+        todo.extend([k, *range(n_parts + 1, n_parts + n_new)])
+        n_parts += n_new - 1
+    return (pix, part) if n_parts > 1 else None
+
+
+def split_once(capture: Capture, shape: tuple[int, int], pix: np.ndarray, px_per_m: float,
+               rule: SeamRule) -> np.ndarray | None:
+    """Split the surface ``pix`` (flat indices) once into ``k`` equal parts, at seams or else at
+    repeated print: part 1..k per pixel (0 on a seam), or None."""
+    surface = _surface(shape, pix)
+    if surface is None:
+        return None
+    min_side_px = rule.min_side_m * px_per_m
+    if max(surface.extents) / 2 < min_side_px:
+        return None
+    found = seam_cuts(capture, surface, min_side_px, rule)
+    if found is None and rule.repeat_min_ncc > 0:
+        found = repeat_cuts(capture, surface, min_side_px, px_per_m, rule)
+    if found is None:
+        return None
+    axis, cuts = found
+    t = surface.positions(axis)
+    part = (np.searchsorted(cuts, t, side="right") + 1).astype(np.int64)
+    part[(np.abs(t[:, None] - cuts[None, :]) < 0.5).any(axis=1)] = 0  # the seam pixels belong to no part
+    return part
+
+
+def _surface(shape: tuple[int, int], pix: np.ndarray) -> _Surface | None:
+    if pix.size < 100:
+        return None
+    h, w = shape
+    vv, uu = np.divmod(pix, w)
+    a0, b0 = max(0, int(uu.min()) - 2), max(0, int(vv.min()) - 2)
+    a1, b1 = min(w, int(uu.max()) + 3), min(h, int(vv.max()) + 3)
+    mask = np.zeros((b1 - b0, a1 - a0), np.uint8)
+    mask[vv - b0, uu - a0] = 1
+    filled = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
+    fv, fu = np.nonzero(filled)
+    (cx, cy), (ra, rb), ang = cv2.minAreaRect(np.stack([fu, fv], axis=1).astype(np.float32))
+    return _Surface(uu, vv, fu, fv, a0, b0, a1, b1, (cx, cy), (ra, rb), float(np.radians(ang)))
+
+
+def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
+              rule: SeamRule) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(axis, cuts)`` of the seams that split ``s`` into the most equal parts, with cuts as
+    positions along ``axis`` from the rectangle centre (pixels), or None.
+
+    A seam is a 1-pixel band across the hole-filled surface, perpendicular to one of its
+    rectangle's axes turned by up to ``max_turn_deg`` (cartons are not perfectly aligned with
+    their union), in which at least ``min_span`` of the pixels show a luminance step of
+    ``contrast`` or a depth dropout within one pixel; a band only counts where the surface is at
+    least half its widest, and that stands out from the bands around it (dense print shows
+    evidence everywhere)."""
+    crop = np.ascontiguousarray(capture.intensity[s.b0:s.b1, s.a0:s.a1], dtype=np.float32)
+    gx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
+    gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
+    evidence = (cv2.magnitude(gx, gy) >= rule.contrast * _SCHARR_STEP) | ~capture.valid[s.b0:s.b1, s.a0:s.a1]
+    evidence = cv2.dilate(evidence.astype(np.uint8), np.ones((3, 3), np.uint8))[s.fv, s.fu].astype(np.float64)
+    best: tuple[int, float, np.ndarray, np.ndarray] | None = None  # (k, weakest seam, axis, cuts)
+    turns = np.radians(np.arange(-rule.max_turn_deg, rule.max_turn_deg + 1e-9, _TURN_STEP_DEG))
+    for which, extent in enumerate(s.extents):
+        k_max = min(rule.max_parts, int(extent // min_side_px))
+        if k_max < 2:
+            continue
+        for turn in turns:
+            axis = s.axis(which, turn)
+            t = (s.fu - s.centre[0]) * axis[0] + (s.fv - s.centre[1]) * axis[1]
+            t0 = float(t.min())
+            bins = np.round(t - t0).astype(np.int64)
+            count = np.bincount(bins)
+            frac = np.bincount(bins, weights=evidence, minlength=count.size) / np.maximum(count, 1)
+            frac[count < 0.5 * count.max()] = 0.0
+            for k in range(k_max, 1, -1):
+                if best is not None and k < best[0]:
+                    break
+                cuts = _equal_cuts(frac, k, extent, -t0, rule.min_span)
+                if cuts is not None:
+                    weakest = float(frac[cuts].min())
+                    if best is None or k > best[0] or weakest > best[1]:
+                        best = (k, weakest, axis, cuts.astype(np.float64) + t0)
+                    break
+    return None if best is None else (best[2], best[3])
+
+
+def _equal_cuts(frac: np.ndarray, k: int, extent: float, centre_bin: float, min_span: float) -> np.ndarray | None:
+    """Bins of the strongest band near each of the ``k - 1`` equal-split positions, or None when
+    one is weaker than ``min_span`` or does not stand out from its window (dense print)."""
+    cuts = []
+    for j in range(1, k):
+        centre = centre_bin + (j / k - 0.5) * extent
+        lo = int(max(0, np.floor(centre - _CUT_WINDOW * extent)))
+        hi = int(min(frac.size, np.ceil(centre + _CUT_WINDOW * extent) + 1))
+        if hi <= lo:
+            return None
+        cut = lo + int(np.argmax(frac[lo:hi]))
+        if frac[cut] < min_span or frac[cut] < float(np.median(frac[lo:hi])) + _SEAM_PROMINENCE:
+            return None
+        cuts.append(cut)
+    return np.array(cuts, np.int64)
+
+
+def repeat_cuts(capture: Capture, s: _Surface, min_side_px: float, px_per_m: float,
+                rule: SeamRule) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(axis, cuts)`` of the most equal parts whose print all match the first part's, or None.
+
+    The surface is resampled onto its rectangle (so each part is an upright patch), shading
+    smoother than ``_HIGHPASS_M`` is removed, and each part's interior is searched for the first
+    part's interior within ``_REPEAT_SHIFT`` of its length (normalised cross-correlation)."""
+    (cx, cy), (ra, rb) = s.centre, s.extents
+    width, height = int(round(ra)), int(round(rb))
+    if width < 8 or height < 8:
+        return None
+    c, sn = np.cos(s.angle_rad), np.sin(s.angle_rad)
+    to_crop = np.array([[c, -sn, cx - c * width / 2 + sn * height / 2],
+                        [sn, c, cy - sn * width / 2 - c * height / 2]], np.float64)
+    crop = np.ascontiguousarray(capture.intensity[s.b0:s.b1, s.a0:s.a1], dtype=np.float32)
+    mask = np.zeros(crop.shape, np.float32)
+    mask[s.vv - s.b0, s.uu - s.a0] = 1.0
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    patch = cv2.warpAffine(crop, to_crop, (width, height), flags=flags)
+    weight = cv2.warpAffine(mask, to_crop, (width, height), flags=flags)
+    sigma = max(1.0, _HIGHPASS_M * px_per_m)
+    smooth = cv2.GaussianBlur(patch * weight, (0, 0), sigma) / np.maximum(cv2.GaussianBlur(weight, (0, 0), sigma), 1e-6)
+    highpass = np.where(weight > 0.5, patch - smooth, 0.0).astype(np.float32)
+    best: tuple[int, np.ndarray, np.ndarray] | None = None
+    for which, image in enumerate((highpass, np.ascontiguousarray(highpass.T))):
+        length = image.shape[1]
+        for k in range(min(rule.max_parts, int(length // min_side_px)), 1, -1):
+            if best is not None and k <= best[0]:
+                break
+            starts = _repeat_starts(image, k, rule.repeat_min_ncc)
+            if starts is not None:
+                best = (k, s.axis(which), starts - length / 2)
+                break
+    return None if best is None else (best[1], best[2])
+
+
+def _repeat_starts(image: np.ndarray, k: int, min_ncc: float) -> np.ndarray | None:
+    """Start columns of parts 2..k of ``image`` split into ``k`` along its columns, each where
+    the first part's interior matches best, or None when one matches worse than ``min_ncc`` or
+    the print matches itself half a part away more than half as well (uniform along the axis)."""
+    height, length = image.shape
+    part = length / k
+    mx, my = int(round(_REPEAT_MARGIN * part)), int(round(_REPEAT_MARGIN * height))
+    shift = int(round(_REPEAT_SHIFT * part))
+    template = image[my:height - my, mx:int(part) - mx]
+    if template.shape[0] < 4 or template.shape[1] < 4 or float(template.std()) <= 0:
+        return None
+
+    def best_match(offset: float) -> tuple[float, int]:
+        """Best score and start column of the template in the part that starts at ``offset``."""
+        x0 = max(0, int(round(offset)) + mx - shift)
+        x1 = min(length, int(round(offset)) + int(part) - mx + shift)
+        y0, y1 = max(0, my - shift), min(height, height - my + shift)
+        window = image[y0:y1, x0:x1]
+        if window.shape[0] < template.shape[0] or window.shape[1] < template.shape[1]:
+            return -1.0, 0
+        _, peak, _, loc = cv2.minMaxLoc(cv2.matchTemplate(window, template, cv2.TM_CCOEFF_NORMED))
+        return float(peak), x0 + loc[0] - mx
+
+    # print that is uniform along the axis (stripes) matches at any shift: it must not match
+    # half a part away nearly as well as a whole part away
+    off_period, _ = best_match(part / 2)
+    starts = []
+    for j in range(1, k):
+        peak, start = best_match(j * part)
+        if not (peak >= min_ncc and off_period <= peak / 2):
+            return None
+        starts.append(start)
+    return np.array(starts, np.float64)
