@@ -116,20 +116,14 @@ class Regions:
         Only valid pixels count; labels are kept as given (not renumbered). ``area_m2`` is the
         projected pixel area corrected by the region's mean-normal tilt; ``bbox`` is (N, 4)
         int32 ``[u0, v0, u1, v1]`` inclusive over the region's pixels. One sort of the pixels
-        by label (a radix sort when labels fit 16 bits) serves the bounding boxes and
-        ``pixels()``; the sums are bincounts over the image in memory order.
+        by label (a radix sort when labels fit 16 bits) serves the bounding boxes, ``pixels()``
+        and the sums (per-region float64 sums of the gathered pixels, in memory order).
         """
         lab = _checked_labels(labels, capture)
-        flat = lab.ravel()
-        order, starts, ends, ids = _sort_by_label(flat)
+        order, starts, ends, ids = _sort_by_label(lab.ravel())
         count = (ends - starts).astype(np.int64)
         if ids.size:
-            n_bins = int(ids[-1]) + 1
-
-            def sums(values: np.ndarray) -> np.ndarray:
-                return np.bincount(flat, weights=values, minlength=n_bins)[ids]
-
-            cen, normal, area = _region_stats(capture, sums, count)
+            cen, normal, area = _region_stats(capture, order, starts, count)
         else:
             cen = normal = np.zeros((0, 3))
             area = np.zeros(0)
@@ -140,8 +134,7 @@ class Regions:
         ``changed`` (ids; e.g. product tops cut to their circle or merged): the other regions'
         stats are reused, the changed ones recomputed from their own pixels."""
         lab = _checked_labels(labels, capture)
-        flat = lab.ravel()
-        order, starts, ends, ids = _sort_by_label(flat)
+        order, starts, ends, ids = _sort_by_label(lab.ravel())
         count = (ends - starts).astype(np.int64)
         changed = np.asarray(changed, dtype=np.int64)
         old_pos = np.searchsorted(self.ids, ids)
@@ -155,12 +148,8 @@ class Regions:
         redo = np.nonzero(~reused)[0]
         if redo.size:
             idx = np.concatenate([order[starts[i]:ends[i]] for i in redo])
-            seg = np.repeat(np.arange(redo.size), count[redo])
-
-            def sums(values: np.ndarray) -> np.ndarray:
-                return np.bincount(seg, weights=values[idx], minlength=redo.size)
-
-            cen[redo], normal[redo], area[redo] = _region_stats(capture, sums, count[redo])
+            seg_starts = np.concatenate([[0], np.cumsum(count[redo])[:-1]]).astype(np.int64)
+            cen[redo], normal[redo], area[redo] = _region_stats(capture, idx, seg_starts, count[redo])
         return type(self)._assemble(lab, ids, count, area, cen, normal, order, starts, ends, self.debug)
 
     @classmethod
@@ -168,10 +157,11 @@ class Regions:
                   normal: np.ndarray, order: np.ndarray, starts: np.ndarray, ends: np.ndarray,
                   debug: Mapping[str, np.ndarray] | None) -> Regions:
         w = lab.shape[1]
-        vv, uu = np.divmod(order, w)
         if ids.size:
-            bbox = np.stack([np.minimum.reduceat(uu, starts), np.minimum.reduceat(vv, starts),
-                             np.maximum.reduceat(uu, starts), np.maximum.reduceat(vv, starts)], 1)
+            # pixels of a label are in memory order: its first and last rows are at its ends
+            uu = order % w
+            bbox = np.stack([np.minimum.reduceat(uu, starts), order[starts] // w,
+                             np.maximum.reduceat(uu, starts), order[ends - 1] // w], 1)
         else:
             bbox = np.zeros((0, 4))
         regions = cls(labels=lab, ids=ids, pixel_count=count, area_m2=np.asarray(area, dtype=np.float64),
@@ -214,35 +204,44 @@ def _checked_labels(labels: np.ndarray, capture: Capture) -> np.ndarray:
     labels = np.asarray(labels)
     if labels.shape != capture.valid.shape:
         raise ValueError(f"label image has shape {labels.shape}, capture is {capture.valid.shape}")
-    lab = np.where(capture.valid, labels, 0).astype(np.int32)
+    lab = np.where(capture.valid, labels, 0).astype(np.int32, copy=False)
     if lab.size and lab.min() < 0:
         raise ValueError("labels must be >= 0 (0 = no region)")
     return lab
 
 
 def _sort_by_label(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Pixel indices sorted by label (background dropped), segment starts/ends and the ids."""
+    """Pixel indices sorted by label (background dropped), segment starts/ends and the ids.
+
+    A stable sort (a radix sort when labels fit 16 bits), so each label's pixels stay in memory
+    order; the segment bounds come from the label counts rather than a scan of the sorted ids.
+    """
     top = int(flat.max()) if flat.size else 0
     key = flat.astype(np.uint16) if top < 65536 else flat
     order = np.argsort(key, kind="stable")
-    sorted_ids = flat[order]
-    first = int(np.searchsorted(sorted_ids, 1))
-    order, sorted_ids = order[first:], sorted_ids[first:]
-    if sorted_ids.size:
-        starts = np.concatenate([[0], np.flatnonzero(np.diff(sorted_ids)) + 1]).astype(np.int64)
-    else:
-        starts = np.zeros(0, dtype=np.int64)
-    ends = np.append(starts[1:], sorted_ids.size).astype(np.int64)
-    return order, starts, ends, sorted_ids[starts].astype(np.int32)
+    counts = np.bincount(flat, minlength=1) if flat.size else np.zeros(1, np.int64)
+    order = order[int(counts[0]):]
+    ids = np.flatnonzero(counts[1:]).astype(np.int32) + np.int32(1)
+    ends = np.cumsum(counts[ids]).astype(np.int64)
+    starts = ends - counts[ids]
+    return order, starts, ends, ids
 
 
-def _region_stats(capture: Capture, sums, count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centroid, mean normal and tilt-corrected metric area per region from a per-region
-    ``sums(values)`` over flat per-pixel arrays."""
-    pts = capture.points.reshape(-1, 3)
-    nrm = capture.normals.reshape(-1, 3)
-    cen = np.stack([sums(pts[:, k]) for k in range(3)], axis=1) / count[:, None]
-    nsum = np.stack([sums(np.where(np.isnan(nrm[:, k]), np.float32(0), nrm[:, k])) for k in range(3)], axis=1)
+def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray,
+                  count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid, mean normal and tilt-corrected metric area per region.
+
+    ``idx`` holds flat pixel indices grouped by region (each region's pixels in memory order),
+    region ``i`` being ``idx[starts[i]:starts[i] + count[i]]``. Values are gathered once per
+    per-pixel map and summed per segment in float64.
+    """
+    def sums(values: np.ndarray) -> np.ndarray:
+        return np.add.reduceat(np.take(values, idx, axis=0), starts, axis=0, dtype=np.float64)
+
+    cen = sums(capture.points.reshape(-1, 3)) / count[:, None]
+    nrm = np.take(capture.normals.reshape(-1, 3), idx, axis=0)
+    np.copyto(nrm, np.float32(0), where=np.isnan(nrm))
+    nsum = np.add.reduceat(nrm, starts, axis=0, dtype=np.float64)
     with np.errstate(invalid="ignore", divide="ignore"):
         normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
     area = sums(capture.pixel_area_m2.reshape(-1)) * geometry.tilt_factor(normal, cen)
