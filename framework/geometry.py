@@ -54,40 +54,94 @@ def masked_box_filter(values: np.ndarray, valid: np.ndarray, ksize: int) -> np.n
     return out
 
 
-def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5) -> np.ndarray:
+def filled_planes(points: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The x, y and z planes of a point map with 0 at invalid pixels (the input of normalised
+    box filters).
+
+    Parameters
+    ----------
+    points : (H, W, 3) float32 metres.
+    valid : (H, W) bool.
+
+    Returns
+    -------
+    three (H, W) float32 arrays, metres.
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float32)
+    # a destination allocated by copyTo starts zeroed: the unmasked (invalid) pixels stay 0
+    x, y, z = cv2.split(cv2.copyTo(pts, np.ascontiguousarray(valid).view(np.uint8)))
+    return x, y, z
+
+
+def valid_count(valid: np.ndarray, ksize: int) -> np.ndarray:
+    """Number of valid pixels in the ``ksize`` square window around each pixel.
+
+    Parameters
+    ----------
+    valid : (H, W) bool.
+    ksize : odd window size in pixels.
+
+    Returns
+    -------
+    (H, W) float32 (whole numbers; the border counts as invalid).
+    """
+    return cv2.boxFilter(np.ascontiguousarray(valid).view(np.uint8), cv2.CV_32F, (ksize, ksize),
+                         normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+
+def box_sum(plane: np.ndarray, ksize: int) -> np.ndarray:
+    """(H, W) float32 sum of ``plane`` over the ``ksize`` square window (zero border)."""
+    return cv2.boxFilter(plane, -1, (ksize, ksize), normalize=False, borderType=cv2.BORDER_CONSTANT)
+
+
+def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5,
+                        planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Unit surface normals of an organised cloud, oriented towards the camera.
 
-    The point map is smoothed with :func:`masked_box_filter`, differentiated with Sobel along
-    both image axes, and the two tangents crossed.
+    The point map is smoothed as :func:`masked_box_filter` does (0 where a window holds no
+    valid pixel), differentiated with Sobel along both image axes, and the two tangents crossed.
+    Each coordinate is filtered as its own plane, so no channel is split or merged twice.
 
     Parameters
     ----------
     points : (H, W, 3) float32 metres.
     valid : (H, W) bool.
     ksize : smoothing window in pixels.
+    planes : :func:`filled_planes` of ``points`` and ``valid`` if already computed.
 
     Returns
     -------
     (H, W, 3) float32; NaN at invalid pixels.
     """
-    smooth = masked_box_filter(points, valid, ksize)
-    known = np.isfinite(smooth[..., 2])
-    smooth[~known] = 0.0
-    du = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3)
-    dv = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3)
-    ux, uy, uz = cv2.split(du)
-    vx, vy, vz = cv2.split(dv)
-    px, py, pz = cv2.split(smooth)
-    nx = uy * vz - uz * vy
-    ny = uz * vx - ux * vz
-    nz = ux * vy - uy * vx
-    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if planes is None:
+        planes = filled_planes(points, valid)
+    den = np.maximum(valid_count(valid, ksize), np.float32(0.5))  # no valid pixel: num = 0 -> 0
+    px, py, pz = (np.divide(s, den, out=s) for s in (box_sum(c, ksize) for c in planes))
+    ux, uy, uz = (cv2.Sobel(c, cv2.CV_32F, 1, 0, ksize=3) for c in (px, py, pz))
+    vx, vy, vz = (cv2.Sobel(c, cv2.CV_32F, 0, 1, ksize=3) for c in (px, py, pz))
+    # cross product u x v, in place where a tangent component is no longer needed
+    nx = uy * vz
+    nx -= np.multiply(uz, vy, out=den)
+    ny = uz * vx
+    ny -= np.multiply(ux, vz, out=den)
+    nz = np.multiply(ux, vy, out=uz)
+    nz -= np.multiply(uy, vx, out=vz)
+    norm = np.multiply(nx, nx, out=ux)
+    norm += np.multiply(ny, ny, out=den)
+    norm += np.multiply(nz, nz, out=den)
+    np.sqrt(norm, out=norm)
     # orient towards the camera (n . p < 0) and normalise in one scale factor
-    facing = nx * px + ny * py + nz * pz
+    facing = np.multiply(nx, px, out=uy)
+    facing += np.multiply(ny, py, out=den)
+    facing += np.multiply(nz, pz, out=den)
     with np.errstate(invalid="ignore", divide="ignore"):
-        scale = np.where(facing > 0, np.float32(-1.0), np.float32(1.0)) / norm
-    scale[~valid | ~known | (norm == 0)] = np.nan
-    return cv2.merge([nx * scale, ny * scale, nz * scale])
+        scale = np.divide(np.float32(1.0), norm, out=vx)
+    np.negative(scale, out=scale, where=facing > 0)
+    scale[~valid | (norm == 0)] = np.nan
+    nx *= scale
+    ny *= scale
+    nz *= scale
+    return cv2.merge([nx, ny, nz])
 
 
 def pixel_area_m2(points: np.ndarray, fx: float, fy: float) -> np.ndarray:

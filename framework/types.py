@@ -76,9 +76,15 @@ class Capture:
         return geometry.valid_mask(self.points)
 
     @cached_property
+    def filled_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The x, y, z planes (H, W) float32 of ``points`` with 0 at invalid pixels: the
+        input of the normalised box filters (normals, curvature)."""
+        return geometry.filled_planes(self.points, self.valid)
+
+    @cached_property
     def normals(self) -> np.ndarray:
         """(H, W, 3) float32 unit normals towards the camera, NaN where unknown."""
-        return geometry.normals_from_points(self.points, self.valid)
+        return geometry.normals_from_points(self.points, self.valid, planes=self.filled_planes)
 
     @cached_property
     def pixel_area_m2(self) -> np.ndarray:

@@ -41,6 +41,7 @@ import cv2
 import numpy as np
 from pydantic import Field
 
+from framework import geometry
 from framework.hookspecs import hookimpl
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
@@ -128,7 +129,8 @@ class WatershedEdges(Stage):
         window_px = max(3, odd_at_least_1(metres_to_px(p.curvature_window_m, fp, limit_px)))
         l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
         l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
-        dev = surface_deviation(capture.points, valid, capture.normals, smooth_px, window_px)
+        dev = surface_deviation(capture.points, valid, capture.normals, smooth_px, window_px,
+                                capture.filled_planes)
         scale = max(p.crease_depth_m, p.crease_noise_k * robust_sigma(dev, valid))
         c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
         step = depth_steps(capture.points[..., 2], valid, p.depth_step_m, p.step_noise_k)
@@ -262,7 +264,8 @@ def luminance_gradient(intensity: np.ndarray, sigma_px: float, contrast: float |
 
 
 def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray, smooth_px: int,
-                      window_px: int) -> np.ndarray:
+                      window_px: int, planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                      ) -> np.ndarray:
     """Metric depth curvature: distance of the (lightly smoothed) surface from its local mean.
 
     ``|(P_smooth - P_window) . n|``: the lightly smoothed point minus the mean of the valid
@@ -270,6 +273,7 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray
     even where holes make the window one-sided) the 3D mean of its points lies on the plane, so
     the deviation is 0; in a crease, groove or fold it grows with the curvature times the window
     area. Both windows are metric, so the value does not depend on distance or resolution.
+    Both means are normalised box filters over the valid pixels, one coordinate plane at a time.
 
     Parameters
     ----------
@@ -278,23 +282,38 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray
     normals : (H, W, 3) float32 unit normals (NaN where unknown).
     smooth_px : odd width of the light smoothing (1 = none).
     window_px : odd width of the local-mean window.
+    planes : ``geometry.filled_planes(points, valid)`` if already computed.
 
     Returns
     -------
     (H, W) float32 metres; 0 wherever a needed value is invalid.
     """
-    weight = valid.astype(np.float32)
-    filled = np.where(valid[..., None], points, np.float32(0)).astype(np.float32, copy=False)
+    if planes is None:
+        planes = geometry.filled_planes(points, valid)
 
-    def mean(k: int) -> np.ndarray:  # masked_box_filter sharing the filled map and weights
-        num = cv2.boxFilter(filled, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
-        den = cv2.boxFilter(weight, -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
-        return num * (1.0 / np.maximum(den, np.float32(0.5)))[..., None]
+    def inv_count(k: int) -> np.ndarray:
+        return np.float32(1.0) / np.maximum(geometry.valid_count(valid, k), np.float32(0.5))
 
-    dx, dy, dz = cv2.split((mean(smooth_px) if smooth_px > 1 else filled) - mean(window_px))
-    nx, ny, nz = cv2.split(normals)
-    dev = np.abs(dx * nx + dy * ny + dz * nz)  # NaN where the normal is unknown
-    return np.where(valid & np.isfinite(dev), dev, np.float32(0)).astype(np.float32, copy=False)
+    inv_window = inv_count(window_px)
+    inv_smooth = inv_count(smooth_px) if smooth_px > 1 else None
+    dev = None
+    for plane, n in zip(planes, cv2.split(normals), strict=True):
+        if inv_smooth is None:
+            d = plane.copy()
+        else:
+            d = geometry.box_sum(plane, smooth_px)
+            d *= inv_smooth
+        mean = geometry.box_sum(plane, window_px)
+        mean *= inv_window
+        d -= mean
+        d *= n  # NaN where the normal is unknown
+        if dev is None:
+            dev = d
+        else:
+            dev += d
+    np.abs(dev, out=dev)
+    dev[~(valid & np.isfinite(dev))] = 0.0
+    return dev
 
 
 def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float:
