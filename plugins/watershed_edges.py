@@ -363,6 +363,10 @@ def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_f
     """Invalid pixels inside a mostly measured, smooth neighbourhood: dropout speckle on a shiny or
     dark surface (not a gap between items, whose sides differ in depth or which is mostly empty).
 
+    The valid fraction of the window is at least ``min_valid_frac``, and so is twice the valid
+    fraction of each of the four lines through the pixel (horizontal, vertical, diagonals);
+    both are compared as whole pixel counts.
+
     Parameters
     ----------
     z : (H, W) float32 depth, metres (NaN where invalid).
@@ -377,27 +381,35 @@ def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_f
     """
     if window_px < 3:
         return np.zeros_like(valid)
-    k = (window_px, window_px)
-    vf = valid.astype(np.float32)
-    dens = cv2.blur(vf, k, borderType=cv2.BORDER_CONSTANT)
+    n = window_px
+    k = (n, n)
+    v8 = np.ascontiguousarray(valid).view(np.uint8)
     # a gap between items is a line of dropouts: along it (one of four directions) the window is
     # empty, while speckle leaves measured pixels in every direction
-    for line in _line_kernels(window_px):
-        dens = np.minimum(dens, 2.0 * cv2.filter2D(vf, -1, line, borderType=cv2.BORDER_CONSTANT))
+    count_type = cv2.CV_16U if n * n <= np.iinfo(np.uint16).max else cv2.CV_32F
+    box = cv2.boxFilter(v8, count_type, k, normalize=False, borderType=cv2.BORDER_CONSTANT)
+    dense = ~valid & (box >= np.float32(min_valid_frac * n * n))
+    line_min = np.float32(min_valid_frac * n / 2.0)
+    for size in ((n, 1), (1, n)):
+        dense &= cv2.boxFilter(v8, count_type, size, normalize=False, borderType=cv2.BORDER_CONSTANT) >= line_min
+    for diagonal in _diagonal_kernels(n):
+        dense &= cv2.filter2D(v8, cv2.CV_16S, diagonal, borderType=cv2.BORDER_CONSTANT) >= line_min
     kernel = np.ones(k, np.uint8)
-    zmax = cv2.dilate(np.where(valid, z, -np.inf).astype(np.float32), kernel)
-    zmin = cv2.erode(np.where(valid, z, np.inf).astype(np.float32), kernel)
+    zc = np.ascontiguousarray(z, dtype=np.float32)
+    zmax = cv2.dilate(cv2.copyTo(zc, v8), kernel)  # valid depths are > 0, the copy's rest is 0
+    zlow = np.full_like(zc, np.inf)
+    cv2.copyTo(zc, v8, zlow)
+    zmin = cv2.erode(zlow, kernel)
     with np.errstate(invalid="ignore", over="ignore"):  # ranges of +-FLT_MAX borders
-        return ~valid & (dens >= min_valid_frac) & ((zmax - zmin) <= max_range_m)
+        dense &= (zmax - zmin) <= max_range_m
+    return dense
 
 
 @lru_cache(maxsize=8)
-def _line_kernels(n: int) -> tuple[np.ndarray, ...]:
-    """Four normalised n-pixel line kernels: horizontal, vertical and the two diagonals."""
-    h = np.zeros((n, n), np.float32)
-    h[n // 2, :] = 1.0 / n
-    d = np.eye(n, dtype=np.float32) / n
-    return h, h.T.copy(), d, np.fliplr(d).copy()
+def _diagonal_kernels(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The two n-pixel diagonal line kernels of ones."""
+    d = np.eye(n, dtype=np.float32)
+    return d, np.fliplr(d).copy()
 
 
 def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
@@ -439,9 +451,21 @@ def edge_value(l: np.ndarray, c: np.ndarray, alpha: float) -> np.ndarray:
     (H, W) float32 in [0, 1].
     """
     el, ec = 2.0 * alpha, 2.0 * (1.0 - alpha)
-    lp = np.ones_like(l) if el == 0 else (l if el == 1 else np.power(l, np.float32(el)))
-    cp = np.ones_like(c) if ec == 0 else (c if ec == 1 else np.power(c, np.float32(ec)))
-    return (lp * cp).astype(np.float32)
+    lp, cp = (_power(x, e) for x, e in ((l, el), (c, ec)))
+    if lp is None or cp is None:
+        out = np.ones_like(l) if lp is None and cp is None else (lp if cp is None else cp).copy()
+    else:
+        out = np.multiply(lp, cp, dtype=np.float32)
+    return out.astype(np.float32, copy=False)
+
+
+def _power(x: np.ndarray, e: float) -> np.ndarray | None:
+    """``x ** e`` in float32 (the square root for e = 0.5, identical and faster); None for e = 0."""
+    if e == 0:
+        return None
+    if e == 1:
+        return x
+    return np.sqrt(x) if e == 0.5 else np.power(x, np.float32(e))
 
 
 def interior_markers(v: np.ndarray, allowed: np.ndarray, edge_max: float, min_radius_px: float) -> np.ndarray:
@@ -458,23 +482,56 @@ def interior_markers(v: np.ndarray, allowed: np.ndarray, edge_max: float, min_ra
     -------
     (H, W) int32 markers, 0 = unknown, 1..K seeds.
     """
-    interior = (allowed & (v < edge_max)).astype(np.uint8)
+    interior = (allowed & (v < edge_max)).view(np.uint8)
     if min_radius_px > 1.0:
-        dist = cv2.distanceTransform(interior, cv2.DIST_L2, 3)
-        interior = (dist >= min_radius_px).astype(np.uint8)
+        kernel = _chamfer_disc(float(min_radius_px))
+        if kernel is None:
+            dist = cv2.distanceTransform(interior, cv2.DIST_L2, 3)
+            interior = (dist >= min_radius_px).view(np.uint8)
+        else:  # the same pixels: those with no non-interior pixel nearer than the radius
+            interior = cv2.erode(interior, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=1)
     _, markers = cv2.connectedComponents(interior, connectivity=8, ltype=cv2.CV_32S)
     return markers
 
 
+_CHAMFER_HV, _CHAMFER_DIAG = np.float32(0.955), np.float32(1.3693)  # cv2 DIST_L2 3x3 mask costs
+
+
 @lru_cache(maxsize=8)
-def _checkerboard_cached(h: int, w: int) -> np.ndarray:
-    board = (np.add.outer(np.arange(h), np.arange(w)) % 2 == 0)
-    board.setflags(write=False)
-    return board
+def _chamfer_disc(radius_px: float, max_size: int = 9) -> np.ndarray | None:
+    """Offsets whose ``cv2.distanceTransform(DIST_L2, 3)`` distance is below ``radius_px``, as a
+    uint8 structuring element: eroding a mask with it keeps exactly the pixels whose distance
+    to the nearest zero is at least ``radius_px``. None when it would be wider than
+    ``max_size`` (the distance transform is then cheaper) or when the radius ties a distance.
+    """
+    r = int(np.ceil(radius_px / float(_CHAMFER_HV))) + 1
+    if 2 * r + 1 > max_size + 2:
+        return None
+    i, j = np.abs(np.mgrid[-r:r + 1, -r:r + 1])
+    lo, hi = np.minimum(i, j), np.maximum(i, j)
+    cost = np.zeros(lo.shape, np.float32)  # float32 sums as the transform accumulates them
+    for step in range(2 * r):
+        cost += np.where(step < lo, _CHAMFER_DIAG, np.where(step < hi, _CHAMFER_HV, np.float32(0)))
+    if np.any(np.abs(cost - np.float32(radius_px)) <= 1e-5 * radius_px):
+        return None  # a tie: the transform's own summation order decides it
+    inside = cost < np.float32(radius_px)
+    rows, cols = np.flatnonzero(inside.any(1)), np.flatnonzero(inside.any(0))
+    kernel = inside[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1].astype(np.uint8)
+    return kernel if max(kernel.shape) <= max_size else None
 
 
-def _checkerboard(shape: tuple[int, ...]) -> np.ndarray:
-    """(H, W) bool checkerboard (True where u + v is even), cached per shape."""
+@lru_cache(maxsize=8)
+def _checkerboard_cached(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    black = (np.add.outer(np.arange(h), np.arange(w)) % 2 == 0).astype(np.uint8) * np.uint8(255)
+    white = np.bitwise_not(black)
+    black.setflags(write=False)
+    white.setflags(write=False)
+    return black, white
+
+
+def _checkerboard(shape: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) uint8 checkerboard masks, 255 where u + v is even (black) and where it is odd
+    (white), cached per shape."""
     return _checkerboard_cached(int(shape[0]), int(shape[1]))
 
 
@@ -500,13 +557,18 @@ def watershed_labels(v: np.ndarray, markers: np.ndarray, valid: np.ndarray,
     # Channel 2 jumps 0 -> 255 at barrier pixels (depth steps, invalid): entering one costs the
     # maximum, so a basin crosses a step only after everything reachable without one is claimed.
     block = ~valid | barrier
-    v8 = np.where(block, 255, np.clip(v * 254.0 + 0.5, 0, 254)).astype(np.uint8)
-    black = _checkerboard(v.shape)
-    img = cv2.merge([np.where(black, v8, 0).astype(np.uint8), np.where(black, 0, v8).astype(np.uint8),
-                     np.where(block, 255, 0).astype(np.uint8)])
-    labels = np.ascontiguousarray(markers, dtype=np.int32).copy()
+    q = v * np.float32(254.0)
+    q += np.float32(0.5)
+    np.clip(q, 0, 254, out=q)
+    v8 = q.astype(np.uint8)  # rounds half up
+    v8[block] = 255
+    black, white = _checkerboard(v.shape)
+    img = cv2.merge([cv2.bitwise_and(v8, black), cv2.bitwise_and(v8, white),
+                     np.negative(block.view(np.uint8))])  # True -> 255
+    labels = np.array(markers, dtype=np.int32, order="C", copy=True)
     cv2.watershed(img, labels)
-    labels[(labels < 0) | ~valid] = 0
+    np.maximum(labels, 0, out=labels)
+    np.multiply(labels, valid, out=labels)
     return labels
 
 
