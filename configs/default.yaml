@@ -36,6 +36,9 @@ routes:
       params:
         link_distance_m: 0.15    # tops closer than this are linked
         tolerance_rel: 0.05      # cut edges more than 5% (at least 4 mm) off the median spacing
+        neighbour_rule: lattice  # beyond the paper: drop shortcut (diagonal) edges, nearest-neighbour
+                                 # rule per direction, so rectangular products keep both sides
+        median_by_direction: true # ... and each direction is cut around its own median spacing
         min_pack_products: 3     # fewer linked tops are film or a broken pack, not a pickable pack
         lattice_prior: true      # beyond the paper: split a pack whose lattice is a whole multiple
                                  # of the lattice other packs of its spacing show (packs pressed together)

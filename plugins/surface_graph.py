@@ -20,14 +20,19 @@ Steps, per call:
    *both* endpoints: on a square grid the diagonals (sqrt(2) = 1.41 x spacing) drop out and only
    the 4-neighbours remain; on a staggered (hexagonal) layout all 6 neighbours stay. Products of
    different spacing keep only their own neighbours, and a gap between packs wider than
-   ``(neighbour_factor - 1)`` x spacing already separates them here.
+   ``(neighbour_factor - 1)`` x spacing already separates them here. Beyond the paper,
+   ``neighbour_rule: lattice`` first drops the edges a third top shortcuts (diagonals) and
+   applies the nearest-neighbour rule per edge direction, so rectangular products (two spacings)
+   keep both sides.
 4. **Median cut (the paper's edge homogeneity).** Per connected component of the candidate
    graph (not globally, so cans at 66 mm and bottles at 80 mm in one scene each keep their own
    spacing), edges whose length differs from the component's median by more than
    ``max(tolerance_floor_m, tolerance_rel x median)`` are cut. When a cut disconnects the
    component, each part is cut again around its own median, until stable
    (:meth:`SurfaceGraphGrouper.split_component` is the hook for further splitting rules,
-   e.g. packs pressed together exactly aligned, which this method cannot separate).
+   e.g. packs pressed together exactly aligned, which this method cannot separate). With
+   ``median_by_direction``, a direction whose edges have another median spacing than the
+   component (rectangular products) is cut around its own median.
 5. **Packs.** The remaining components with at least ``min_pack_products`` tops.
 
 Each :class:`Group` carries ``info``: ``spacing_m`` (median centre spacing of its kept edges;
@@ -44,6 +49,7 @@ the median and tolerance of the last cut that produced it; NaN for a group witho
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import networkx as nx
 import numpy as np
@@ -53,6 +59,10 @@ from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
+
+_MAJOR_FAMILY = 0.2
+"""A direction family needs this fraction of a component's edges (and 3) for its own median;
+a few odd-direction edges (e.g. one diagonal link between misaligned packs) use the common one."""
 
 
 # -- numeric helpers ---------------------------------------------------------------------------
@@ -172,6 +182,74 @@ def near_neighbour_mask(n_nodes: int, pairs: np.ndarray, lengths: np.ndarray, fa
     return lengths <= factor * np.minimum(nn[pairs[:, 0]], nn[pairs[:, 1]])
 
 
+def lattice_neighbour_mask(centres: np.ndarray, pairs: np.ndarray, lengths: np.ndarray, beta: float) -> np.ndarray:
+    """Edges that no third node shortcuts: edge ``ij`` is dropped when some node ``k`` is closer
+    than ``|ij| / beta`` to both ``i`` and ``j`` (a relative-neighbourhood graph with a margin).
+
+    On a lattice this drops the diagonals (a corner node is 1/sqrt(2) of a square's diagonal
+    from both ends) and keeps both sides of rectangular products (aspect below ~1.7 at
+    ``beta`` 1.15), which a nearest-neighbour rule would prune; the sides of a hexagonal
+    layout stay, since noise seldom makes one side ``beta`` times longer than the others.
+
+    Parameters
+    ----------
+    centres : (N, 3) node centres, metres.
+    pairs : (E, 2) node indices.
+    lengths : (E,) edge lengths, metres.
+    beta : >= 1 margin.
+
+    Returns
+    -------
+    (E,) bool.
+    """
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=bool)
+    nodes = np.unique(pairs)
+    local = np.searchsorted(nodes, pairs)
+    c = centres[nodes]
+    diff = c[:, None, :] - c[None, :, :]
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    far = np.maximum(dist[local[:, 0]], dist[local[:, 1]])  # (E, n): max distance of k to the ends
+    far[np.arange(len(pairs)), local[:, 0]] = np.inf
+    far[np.arange(len(pairs)), local[:, 1]] = np.inf
+    return ~(far < (lengths / beta)[:, None]).any(axis=1)
+
+
+def direction_families(vectors: np.ndarray, normal: np.ndarray, tol_deg: float) -> np.ndarray:
+    """Label edges by direction in their layer's plane (modulo 180 deg): directions within
+    ``tol_deg`` of their neighbours in angle order share a family (a lattice has 2 or 3).
+
+    Parameters
+    ----------
+    vectors : (E, 3) edge vectors, metres.
+    normal : (3,) unit plane normal.
+    tol_deg : largest angular gap inside a family.
+
+    Returns
+    -------
+    (E,) int64 family index per edge.
+    """
+    e = len(vectors)
+    if e == 0:
+        return np.zeros(0, dtype=np.int64)
+    ref = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    ax = np.cross(normal, ref)
+    ax /= np.linalg.norm(ax)
+    ay = np.cross(normal, ax)
+    ang = np.degrees(np.arctan2(vectors @ ay, vectors @ ax)) % 180.0
+    order = np.argsort(ang)
+    sorted_ang = ang[order]
+    gaps = np.diff(np.concatenate([sorted_ang, [sorted_ang[0] + 180.0]]))
+    if not (gaps > tol_deg).any():
+        return np.zeros(e, dtype=np.int64)
+    start = int(np.argmax(gaps > tol_deg)) + 1  # the first direction after a wide gap
+    rolled = np.roll(np.arange(e), -start)
+    fam_sorted = np.concatenate([[0], np.cumsum(gaps[rolled[:-1]] > tol_deg)])
+    families = np.empty(e, dtype=np.int64)
+    families[order[rolled]] = fam_sorted
+    return families
+
+
 def components(nodes: np.ndarray, pairs: np.ndarray) -> list[np.ndarray]:
     """Connected components of the graph (nodes, pairs), each a sorted array, ordered by
     their smallest node."""
@@ -213,6 +291,18 @@ class SurfaceGraphGrouper(Stage):
         neighbour_factor: float = Field(default=1.2, ge=1.0, le=3.0)
         """Candidate edge: at most this times both endpoints' nearest-neighbour distance
         (below sqrt(2), so grid diagonals are not edges)."""
+        neighbour_rule: Literal["nearest", "lattice"] = "nearest"
+        """Candidate edges: ``nearest`` keeps edges within ``neighbour_factor`` of both ends'
+        nearest-neighbour distance; ``lattice`` (beyond the paper) drops edges that a third top
+        shortcuts (:func:`lattice_neighbour_mask`), so rectangular products keep both sides."""
+        lattice_beta: float = Field(default=1.15, ge=1.0, le=2.0)
+        """Margin of the ``lattice`` rule: ``k`` shortcuts ``ij`` when closer than ``|ij| / beta`` to both."""
+        median_by_direction: bool = False
+        """Beyond the paper: when the edges of one direction have a median spacing that differs
+        from the component's by more than the tolerance (rectangular products have two
+        spacings), the median cut compares each edge with its own direction's median."""
+        direction_tol_deg: float = Field(default=20.0, gt=0.0, le=60.0)
+        """Edge directions closer than this (in the layer plane) form one family."""
         tolerance_rel: float = Field(default=0.1, ge=0.0, le=1.0)
         """Median cut: allowed deviation from the component's median spacing, as a fraction."""
         tolerance_floor_m: float = Field(default=0.004, ge=0.0, le=0.5)
@@ -260,12 +350,23 @@ class SurfaceGraphGrouper(Stage):
         packs: list[tuple[PackSplit, float, np.ndarray]] = []
         for nodes, plane_n in layers:
             lp, ll = _sub_edges(nodes, pairs, lengths)
-            cand = near_neighbour_mask(n, lp, ll, p.neighbour_factor)
+            if p.neighbour_rule == "lattice":
+                cand = lattice_neighbour_mask(centres, lp, ll, p.lattice_beta)
+                lp, ll = lp[cand], ll[cand]
+                fam = direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, p.direction_tol_deg)
+                cand = np.zeros(len(lp), dtype=bool)
+                for f in np.unique(fam):  # the nearest-neighbour rule within each direction
+                    sel = fam == f
+                    cand[sel] = near_neighbour_mask(n, lp[sel], ll[sel], p.neighbour_factor)
+            else:
+                cand = near_neighbour_mask(n, lp, ll, p.neighbour_factor)
             lp, ll = lp[cand], ll[cand]
             layer_spacing = float(np.median(ll)) if len(ll) else float("nan")
             kept = np.zeros(len(lp), dtype=bool)
+            fam = (direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, p.direction_tol_deg)
+                   if p.median_by_direction else np.zeros(len(lp), dtype=np.int64))
             for comp in components(nodes, lp):
-                for split in self.split_component(comp, lp, ll):
+                for split in self.split_component(comp, lp, ll, fam):
                     kept[split.edges] = True
                     if len(split.nodes) < p.min_pack_products:
                         continue
@@ -325,11 +426,14 @@ class SurfaceGraphGrouper(Stage):
         out = np.concatenate(dropped) if dropped else np.zeros(0, dtype=np.int64)
         return layers, out
 
-    def split_component(self, comp: np.ndarray, pairs: np.ndarray, lengths: np.ndarray) -> list[PackSplit]:
+    def split_component(self, comp: np.ndarray, pairs: np.ndarray, lengths: np.ndarray,
+                        families: np.ndarray | None = None) -> list[PackSplit]:
         """Median cut of one candidate-graph component, repeated on the parts it disconnects.
 
-        ``pairs``/``lengths`` are the layer's candidate edges; returns the packs with indices of
-        their kept edges. Override to add splitting rules (e.g. aligned packs pressed together)."""
+        ``pairs``/``lengths`` are the layer's candidate edges, ``families`` their direction
+        family (each edge is compared with its family's median; None: one family); returns the
+        packs with indices of their kept edges (median and tolerance of the largest family).
+        Override to add splitting rules (e.g. aligned packs pressed together)."""
         p = self.params
         out: list[PackSplit] = []
         todo = [comp]
@@ -340,9 +444,22 @@ class SurfaceGraphGrouper(Stage):
             if eidx.size == 0:
                 out.append(PackSplit(nodes, eidx, float("nan"), float("nan")))
                 continue
-            med = float(np.median(lengths[eidx]))
-            tol = max(p.tolerance_floor_m, p.tolerance_rel * med)
-            keep = np.abs(lengths[eidx] - med) <= tol
+            fam = np.zeros(eidx.size, dtype=np.int64) if families is None else families[eidx]
+            common = float(np.median(lengths[eidx]))
+            sizes = np.bincount(fam)
+            fam = np.where(sizes[fam] >= max(3, _MAJOR_FAMILY * eidx.size), fam, -1)  # minor: common median
+            fam_med = np.array([np.median(lengths[eidx[fam == f]]) for f in np.unique(fam) if f >= 0])
+            if np.all(np.abs(fam_med - common) <= max(p.tolerance_floor_m, p.tolerance_rel * common)):
+                fam = np.zeros(eidx.size, dtype=np.int64)  # one spacing in every direction
+            keep = np.zeros(eidx.size, dtype=bool)
+            med, tol, biggest = float("nan"), float("nan"), 0
+            for f in np.unique(fam):
+                sel = fam == f
+                f_med = common if f < 0 else float(np.median(lengths[eidx[sel]]))
+                f_tol = max(p.tolerance_floor_m, p.tolerance_rel * f_med)
+                keep[sel] = np.abs(lengths[eidx[sel]] - f_med) <= f_tol
+                if sel.sum() > biggest:
+                    med, tol, biggest = f_med, f_tol, int(sel.sum())
             parts = components(nodes, pairs[eidx[keep]])
             if len(parts) == 1:
                 out.append(PackSplit(nodes, eidx[keep], med, tol))

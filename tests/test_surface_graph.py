@@ -202,3 +202,37 @@ def test_lattice_prior_keeps_a_pack_size_that_another_pack_shows():
     out = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(lattice_prior=True)).group(
         cap, regions, tuple(int(r) for r in regions.ids))
     assert sorted(len(g.region_ids) for g in out.groups) == [6, 12, 12]
+
+
+def _rect_pack(x: float, y: float, rows: int, cols: int, sx: float, sy: float, height_m: float = 0.3):
+    """A rows x cols grid of small carton tops (drawn as 12 mm discs) at spacings sx x sy."""
+    return [sb.Disc(x + (j - (cols - 1) / 2) * sx, y + (i - (rows - 1) / 2) * sy, 0.012, height_m)
+            for i in range(rows) for j in range(cols)]
+
+
+def test_lattice_rule_keeps_both_sides_of_rectangular_products_and_drops_diagonals():
+    tops = _rect_pack(0.0, 0.0, 3, 4, 0.042, 0.055)  # aspect 1.31: nearest-neighbour prunes the 55 mm sides
+    out, _ = run(tops, tolerance_rel=0.05)
+    assert len(out.groups) > 1  # the paper's rule: rows only
+    out, regions = run(tops, tolerance_rel=0.05, neighbour_rule="lattice", median_by_direction=True)
+    assert len(out.groups) == 1 and len(out.groups[0].region_ids) == 12
+    kept = edge_lengths(out, regions, "edges_kept")
+    assert len(kept) == 3 * 3 + 2 * 4  # 4-neighbours, no diagonal
+    assert np.all((np.abs(kept - 0.042) < 0.002) | (np.abs(kept - 0.055) < 0.002))
+
+
+def test_direction_medians_still_cut_a_gap_between_rectangular_packs():
+    a = _rect_pack(-0.095, 0.0, 3, 4, 0.042, 0.055)
+    b = _rect_pack(0.095, 0.0, 3, 4, 0.042, 0.055)  # 4 x 42 mm + 22 mm gap: 64 mm links across
+    out, regions = run(a + b, tolerance_rel=0.05, neighbour_rule="lattice", median_by_direction=True,
+                       neighbour_factor=1.6)  # the cross links become candidates: the median cut must act
+    assert sorted(len(g.region_ids) for g in out.groups) == [12, 12]
+    np.testing.assert_allclose(edge_lengths(out, regions, "edges_cut"), 0.042 + 0.022, atol=0.003)
+
+
+def test_lattice_rule_keeps_a_staggered_layout_connected():
+    s = 0.07
+    tops = [sb.Disc((j + 0.5 * (i % 2)) * s - 0.1, i * s * np.sqrt(3) / 2 - 0.06, 0.015, 0.3)
+            for i in range(3) for j in range(4)]
+    out, _ = run(tops, neighbour_rule="lattice", median_by_direction=True)
+    assert len(out.groups) == 1 and len(out.groups[0].region_ids) == 12
