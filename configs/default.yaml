@@ -23,6 +23,7 @@ classifier:
                                  # (identical cartons pressed together)
     seam_repeat_min_ncc: 0.5     # ... or, with no seam, where its print repeats with that period
     seam_min_side_m: 0.15        # each carton of such a split is at least 15 cm long
+    product_seam_split: true     # ... and a pack's carton products segmented as one region likewise
 
 routes:
   box:

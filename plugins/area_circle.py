@@ -101,6 +101,10 @@ class AreaCircle(Stage):
         parts when its print repeats with that period (identical cartons pressed together with no
         visible gap): every part must match the first with at least this normalised
         cross-correlation of the high-passed intensity."""
+        product_seam_split: bool = False
+        """Beyond the paper: a level region without a circle that is too large for one product top
+        is split at seams (the rule of ``seam_min_span``, parts at least ``rect_min_side_m``) when
+        every part is then a rectangular product top (carton products pressed together in a pack)."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
         """Beyond the paper: a small region without a circle is still a product top when it is a
         filled rectangle (a carton's top in a shrink-wrapped pack) with sides of at least this..."""
@@ -168,6 +172,10 @@ class AreaCircle(Stage):
         level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
         seam_parts: list[int] = []
+        product_parts: list[int] = []
+        product_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.rect_min_side_m,
+                                max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
+                                repeat_min_ncc=p.seam_repeat_min_ncc)
         seam_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.seam_min_side_m,
                              max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
                              repeat_min_ncc=p.seam_repeat_min_ncc)
@@ -196,20 +204,30 @@ class AreaCircle(Stage):
                         regions, int(regions.ids[i]), (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z),
                         p.rect_max_aspect, p.rect_min_fill):
                     labels[i] = PRODUCT_TOP  # a carton product's square top (shrink-wrapped packs)
+                elif p.product_seam_split and p.seam_min_span > 0 and \
+                        regions.area_m2[i] >= 2 * p.rect_min_side_m ** 2:
+                    product_parts.append(i)
         new_labels = refine_product_tops(regions, labels, circles, p.concentric_tol_m * f
                                                / np.maximum(regions.centroid[:, 2], 1e-6))
         split_ids: list[int] = []
         next_id = int(new_labels.max()) + 1
-        for i in seam_parts:
-            parts = split_at_seams(capture, regions, int(regions.ids[i]), seam_rule, f)
+        splits = [(i, seam_rule, BOX) for i in seam_parts] + [(i, product_rule, PRODUCT_TOP) for i in product_parts]
+        for i, rule, part_label in splits:
+            parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
             if parts is None:
                 continue
             pix, part = parts
+            if part_label == PRODUCT_TOP:
+                z = float(regions.centroid[i, 2])
+                side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
+                if not all(pixels_are_rectangle(regions.labels.shape, pix[part == k], side_px, p.rect_max_aspect,
+                                                p.rect_min_fill) for k in range(1, int(part.max()) + 1)):
+                    continue
             flat = new_labels.reshape(-1)
             flat[pix[part == 0]] = 0  # the seam itself belongs to no carton
             for k in range(1, int(part.max()) + 1):
                 flat[pix[part == k]] = next_id
-                labels.append(BOX)
+                labels.append(part_label)
                 circles = np.vstack([circles, np.full((1, 3), np.nan)])
                 higher = np.append(higher, higher[i])
                 split_ids.append(next_id)
@@ -480,6 +498,26 @@ def is_rectangular(regions: Regions, rid: int, side_px: tuple[float, float], max
     min_fill : smallest region area / minimum-area-rectangle area.
     """
     _, filled, _, _ = _filled_crop(regions, rid, 2)
+    return is_filled_rectangle(filled, side_px, max_aspect, min_fill)
+
+
+def pixels_are_rectangle(shape: tuple[int, int], pix: np.ndarray, side_px: tuple[float, float],
+                         max_aspect: float, min_fill: float) -> bool:
+    """:func:`is_rectangular` for a set of flat pixel indices ``pix`` in an image of ``shape``."""
+    vv, uu = np.divmod(pix, shape[1])
+    mask = np.zeros((int(vv.max() - vv.min()) + 5, int(uu.max() - uu.min()) + 5), np.uint8)
+    mask[vv - vv.min() + 2, uu - uu.min() + 2] = 255
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    filled = np.zeros_like(mask)
+    if contours:
+        cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
+    return is_filled_rectangle(filled, side_px, max_aspect, min_fill)
+
+
+def is_filled_rectangle(filled: np.ndarray, side_px: tuple[float, float], max_aspect: float,
+                        min_fill: float) -> bool:
+    """Whether the largest blob of a (h, w) uint8 0/255 hole-filled mask is a filled rectangle
+    with sides in ``side_px``, aspect at most ``max_aspect`` and fill at least ``min_fill``."""
     contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return False

@@ -4,6 +4,7 @@ refinement and merging, and its params."""
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import scene_builder as sb
@@ -239,3 +240,27 @@ def test_printed_stripes_do_not_split_a_carton():
     labels = np.where(sb.label_image(scene, CAM) > 0, 1, 2).astype(np.int32)
     cls = AreaCircle(AreaCircle.Params(seam_min_span=0.8)).classify(cap, Regions.from_labels(labels, cap))
     assert list(cls.labels).count("box") == 1
+
+
+def test_pressed_carton_products_in_one_region_are_split_into_product_tops():
+    """Beyond the paper: six 55 x 45 mm carton tops pressed together in a pack, segmented as one
+    region, become six rectangular product tops at their dark seams (product_seam_split)."""
+    tops = [sb.BoxTop((j - 1) * 0.055, (i - 0.5) * 0.045, 0.055, 0.045, 0.3) for i in range(2) for j in range(3)]
+    scene = sb.Scene(boxes=tops)
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)
+    inten = cap.intensity.copy()
+    seams = (cv2.morphologyEx(truth.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((2, 2), np.uint8)) > 0) & \
+        (cv2.erode((truth > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
+    inten[seams] *= 0.4  # the thin gaps between the products are dark
+    cap = Capture(intensity=inten, points=cap.points, camera=cap.camera)
+    regions = Regions.from_labels(np.where(truth > 0, 1, 2).astype(np.int32), cap)
+    off = AreaCircle(AreaCircle.Params(seam_min_span=0.8)).classify(cap, regions)
+    assert list(off.labels).count("product_top") == 0
+    on = AreaCircle(AreaCircle.Params(seam_min_span=0.8, product_seam_split=True)).classify(cap, regions)
+    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    assert len(tops_found) == 6
+    for t in range(1, 7):
+        best = max(((on.regions.labels == r) & (truth == t)).sum() / ((on.regions.labels == r) | (truth == t)).sum()
+                   for r in tops_found)
+        assert best > 0.8
