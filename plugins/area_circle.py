@@ -37,6 +37,8 @@ instead of ``box``: the mantle of a keg, drum or big roll lying on its side, for
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 from pydantic import Field, model_validator
@@ -251,6 +253,11 @@ def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, s
     its plane by more than ``step_m`` (see :func:`border_higher_fraction`), or by ``noise_k``
     robust standard deviations of the region's own points about its plane when that is more.
 
+    A region's ring is its dilation by an elliptic kernel of radius ``round(ring_m f / z)`` pixels
+    minus the region, valid pixels only; all rings of one radius come from one dilation of the
+    regions' tiled crops (:func:`_rings`). The noise spread uses an evenly strided sample of at
+    most ~800 of the region's pixels.
+
     Returns
     -------
     higher, lower : (N,) float64 in [0, 1]; NaN when the ring has too few valid pixels.
@@ -258,39 +265,149 @@ def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, s
     n = len(regions)
     out = np.full(n, np.nan)
     low = np.full(n, np.nan)
-    h, w = regions.labels.shape
-    fx, fy = capture.camera.fx, capture.camera.fy
-    f = float(np.sqrt(fx * fy))
-    for i in range(n):
-        rid = int(regions.ids[i])
-        cen, nrm = regions.centroid[i], regions.normal[i]
-        if not (np.isfinite(cen).all() and np.isfinite(nrm).all()) or cen[2] <= 0:
-            continue
-        r_px = max(1, int(round(ring_m * f / cen[2])))
-        u0, v0, u1, v1 = (int(x) for x in regions.bbox[i])
-        a0, b0 = max(0, u0 - r_px), max(0, v0 - r_px)
-        a1, b1 = min(w, u1 + r_px + 1), min(h, v1 + r_px + 1)
-        lab = regions.labels[b0:b1, a0:a1]
-        mask = (lab == rid).astype(np.uint8)
-        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r_px + 1, 2 * r_px + 1))
-        ring = (cv2.dilate(mask, kernel) > 0) & (mask == 0) & capture.valid[b0:b1, a0:a1]
-        if int(ring.sum()) < min_ring_px:
-            continue
-        pts = capture.points[b0:b1, a0:a1][ring].astype(np.float64)
-        height = (pts - cen) @ nrm
-        step = step_m
-        if noise_k > 0:
-            # compare heights in units of the region's own measurement noise (robust spread of
-            # its points about its plane), so a noisy consumer sensor does not make a floor look
-            # ringed by lower pixels
-            own = regions.pixels(rid)
-            own_pts = capture.points.reshape(-1, 3)[own[::max(1, own.size // 400)]].astype(np.float64)
-            dist = (own_pts - cen) @ nrm
-            sigma = 1.4826 * float(np.median(np.abs(dist - np.median(dist)))) if dist.size else 0.0
-            step = max(step_m, noise_k * sigma)
-        out[i] = float(np.mean(height > step))
-        low[i] = float(np.mean(height < -step))
+    cen, nrm = regions.centroid, regions.normal
+    fine = np.isfinite(cen).all(axis=1) & np.isfinite(nrm).all(axis=1)
+    fine[fine] = cen[fine, 2] > 0
+    sel = np.flatnonzero(fine)
+    if not sel.size:
+        return out, low
+    f = float(np.sqrt(capture.camera.fx * capture.camera.fy))
+    r_px = np.maximum(1, np.rint(ring_m * f / cen[sel, 2])).astype(np.int64)
+    parts = [_rings(regions, capture.valid, sel[r_px == r], int(r)) for r in np.unique(r_px)]
+    pos = np.concatenate([p for p, _ in parts])
+    height = _plane_heights(capture.points.reshape(-1, 3), np.concatenate([s for _, s in parts]), pos, cen, nrm)
+    count = np.bincount(pos, minlength=n)
+    decide = np.flatnonzero(fine & (count >= min_ring_px))
+    if not decide.size:
+        return out, low
+    step = np.full(n, float(step_m))
+    if noise_k > 0:
+        # compare heights in units of the region's own measurement noise (robust spread of
+        # its points about its plane), so a noisy consumer sensor does not make a floor look
+        # ringed by lower pixels
+        own = [regions.pixels(int(rid)) for rid in regions.ids[decide]]
+        own = [o[::max(1, o.size // 400)] for o in own]
+        seg = np.repeat(decide, [o.size for o in own])
+        dist = _plane_heights(capture.points.reshape(-1, 3), np.concatenate(own), seg, cen, nrm)
+        med = _segment_medians(dist, seg, n)
+        sigma = 1.4826 * _segment_medians(np.abs(dist - med[seg]), seg, n)
+        noise = noise_k * sigma
+        step = np.where(noise > step, noise, step)
+    out[decide] = np.bincount(pos, weights=height > step[pos], minlength=n)[decide] / count[decide]
+    low[decide] = np.bincount(pos, weights=height < -step[pos], minlength=n)[decide] / count[decide]
     return out, low
+
+
+def _plane_heights(points: np.ndarray, idx: np.ndarray, pos: np.ndarray, cen: np.ndarray,
+                   nrm: np.ndarray) -> np.ndarray:
+    """Signed distances ``(p - cen[pos]) . nrm[pos]`` of the points ``points[idx]``, float64.
+
+    Parameters
+    ----------
+    points : (P, 3) float32 flat point cloud, metres.
+    idx, pos : (M,) point indices and the region position of each.
+    cen, nrm : (N, 3) region centroids and unit normals.
+
+    Returns
+    -------
+    (M,) float64 metres.
+    """
+    pts = np.take(points, idx, axis=0).astype(np.float64).T
+    c, n = np.take(cen, pos, axis=0).T, np.take(nrm, pos, axis=0).T
+    return (pts[0] - c[0]) * n[0] + (pts[1] - c[1]) * n[1] + (pts[2] - c[2]) * n[2]
+
+
+def _segment_medians(values: np.ndarray, seg: np.ndarray, n: int) -> np.ndarray:
+    """Median of ``values`` per segment (as ``np.median``: the mean of the middle two when even).
+
+    Parameters
+    ----------
+    values : (M,) float64.
+    seg : (M,) int segment of each value, non-decreasing (segments are contiguous).
+    n : number of segments.
+
+    Returns
+    -------
+    (n,) float64; NaN for empty segments.
+    """
+    count = np.bincount(seg, minlength=n)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    grid = np.full((n, max(1, int(count.max(initial=0)))), np.inf)
+    grid[seg, np.arange(values.size) - start[seg]] = values
+    grid.sort(axis=1)
+    rows = np.arange(n)
+    med = 0.5 * (grid[rows, np.maximum(count - 1, 0) // 2] + grid[rows, count // 2 - (count == 0)])
+    return np.where(count > 0, med, np.nan)
+
+
+@functools.lru_cache(maxsize=64)
+def _ellipse_rectangles(r: int) -> tuple[tuple[int, int], ...]:
+    """``(half_width, half_height)`` rectangles whose union is OpenCV's elliptic structuring
+    element of size ``2 r + 1`` (its rows are centred runs narrowing away from the middle), so
+    dilating by it is the union of a few cheap separable rectangle dilations; empty when the
+    element is not such a union."""
+    k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    half = (k.sum(axis=1).astype(np.int64)[r:] - 1) // 2
+    rects = tuple((int(wd), int(np.flatnonzero(half >= wd).max())) for wd in np.unique(half[half >= 0]))
+    rebuilt = np.zeros_like(k)
+    for wd, hd in rects:
+        rebuilt[r - hd:r + hd + 1, r - wd:r + wd + 1] = 1
+    return rects if np.array_equal(rebuilt, k) else ()
+
+
+def _rings(regions: Regions, valid: np.ndarray, sel: np.ndarray, r: int) -> tuple[np.ndarray, np.ndarray]:
+    """Outer rings of regions ``sel``: the region dilated by the elliptic kernel of radius ``r``
+    minus the region, valid pixels only.
+
+    Each region's crop (its bbox grown by ``r``, clipped to the image) is tiled into one canvas
+    as wide as the image, in shelves with ``r`` empty pixels between tiles, so that a single
+    dilation serves all of them and no tile's dilation reaches another.
+
+    Parameters
+    ----------
+    valid : (H, W) bool valid pixels.
+    sel : (K,) region positions.
+    r : ring radius, pixels (>= 1).
+
+    Returns
+    -------
+    pos, src : (M,) int64 region position and flat image index of each ring pixel.
+    """
+    h, w = regions.labels.shape
+    bb = regions.bbox[sel].astype(np.int64)
+    a0, b0 = np.maximum(0, bb[:, 0] - r), np.maximum(0, bb[:, 1] - r)
+    tw, th = np.minimum(w, bb[:, 2] + r + 1) - a0, np.minimum(h, bb[:, 3] + r + 1) - b0
+    tx, ty = np.zeros_like(tw), np.zeros_like(th)
+    x = y = tall = 0
+    for k in np.argsort(-th, kind="stable").tolist():  # shelves, tallest first
+        if x and x + int(tw[k]) > w:
+            x, y, tall = 0, y + tall + r, 0
+        tx[k], ty[k] = x, y
+        x, tall = x + int(tw[k]) + r, max(tall, int(th[k]))
+    mask = np.zeros((y + tall, w), bool)
+    owner = np.full(mask.shape, -1, np.int16 if sel.size < 32767 else np.int32)  # tile, -1 in the gaps
+    for k, (rid, u, v, x, y, ww, hh) in enumerate(zip(regions.ids[sel].tolist(), a0.tolist(), b0.tolist(),
+                                                      tx.tolist(), ty.tolist(), tw.tolist(), th.tolist(), strict=True)):
+        np.equal(regions.labels[v:v + hh, u:u + ww], rid, out=mask[y:y + hh, x:x + ww])
+        owner[y:y + hh, x:x + ww] = k
+    m8 = mask.view(np.uint8)
+    rects = _ellipse_rectangles(r)
+    if rects:
+        grown = np.zeros_like(m8)
+        for wd, hd in rects:
+            cv2.bitwise_or(grown, cv2.dilate(m8, np.ones((2 * hd + 1, 2 * wd + 1), np.uint8)), dst=grown)
+    else:
+        grown = cv2.dilate(m8, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    xy = cv2.findNonZero(cv2.subtract(grown, m8))
+    if xy is None:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    xy = xy.reshape(-1, 2)
+    at = xy[:, 1] * np.int32(w) + xy[:, 0]  # the canvas is as wide as the image
+    k = owner.reshape(-1)[at]
+    at, k = at[k >= 0], k[k >= 0]  # dilations of crops clipped by the image spill into the gaps
+    src = at + ((b0 - ty) * w + a0 - tx).astype(np.int32)[k]
+    ok = valid.reshape(-1)[src]
+    return sel[k[ok]], src[ok].astype(np.int64)
 
 
 def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:

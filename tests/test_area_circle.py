@@ -239,3 +239,56 @@ def test_printed_stripes_do_not_split_a_carton():
     labels = np.where(sb.label_image(scene, CAM) > 0, 1, 2).astype(np.int32)
     cls = AreaCircle(AreaCircle.Params(seam_min_span=0.8)).classify(cap, Regions.from_labels(labels, cap))
     assert list(cls.labels).count("box") == 1
+
+
+def _border_fractions_per_region(cap, regions, ring_m, step_m, min_ring_px, noise_k):
+    """Reference: each region's ring by its own elliptic dilation, its noise from np.median."""
+    import cv2
+
+    n = len(regions)
+    out, low = np.full(n, np.nan), np.full(n, np.nan)
+    f = float(np.sqrt(cap.camera.fx * cap.camera.fy))
+    for i, rid in enumerate(regions.ids.tolist()):
+        cen, nrm = regions.centroid[i], regions.normal[i]
+        r = max(1, int(round(ring_m * f / cen[2])))
+        mask = (regions.labels == rid).astype(np.uint8)
+        ring = (cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))) > 0) \
+            & (mask == 0) & cap.valid
+        if ring.sum() < min_ring_px:
+            continue
+        height = (cap.points[ring].astype(np.float64) - cen) @ nrm
+        own = regions.pixels(rid)
+        dist = (cap.points.reshape(-1, 3)[own[::max(1, own.size // 400)]].astype(np.float64) - cen) @ nrm
+        step = max(step_m, noise_k * 1.4826 * float(np.median(np.abs(dist - np.median(dist)))))
+        out[i], low[i] = np.mean(height > step), np.mean(height < -step)
+    return out, low
+
+
+@pytest.mark.parametrize("noise_k", [0.0, 3.0])
+def test_border_height_fractions_match_per_region_dilation(pallet, noise_k):
+    """The tiled all-at-once rings and segment medians give each region's own ring fractions,
+    also for regions cut by the image border and regions with holes (the paper-roll ring)."""
+    from plugins.area_circle import border_height_fractions
+
+    _, cap, regions, _ = pallet
+    p = AreaCircle.Params()
+    for ring_m in (p.support_ring_m, 0.004, 0.05):
+        got = border_height_fractions(cap, regions, ring_m, p.support_step_m, 12, noise_k)
+        want = _border_fractions_per_region(cap, regions, ring_m, p.support_step_m, 12, noise_k)
+        np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-12)
+        assert np.isfinite(got[0]).sum() > len(regions) // 2
+
+
+@pytest.mark.parametrize("r", [1, 2, 5, 8, 9, 10, 11, 17, 30])
+def test_ellipse_is_a_union_of_rectangles(r):
+    import cv2
+
+    from plugins.area_circle import _ellipse_rectangles
+
+    rects = _ellipse_rectangles(r)
+    assert rects
+    rebuilt = np.zeros((2 * r + 1, 2 * r + 1), np.uint8)
+    for wd, hd in rects:
+        rebuilt[r - hd:r + hd + 1, r - wd:r + wd + 1] = 1
+    np.testing.assert_array_equal(rebuilt, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
