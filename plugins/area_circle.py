@@ -511,6 +511,13 @@ def fit_circle_lsq(xy: np.ndarray) -> tuple[float, float, float] | None:
     return float(cx), float(cy), float(np.sqrt(r2))
 
 
+@functools.lru_cache(maxsize=1)
+def _unit_circle() -> tuple[np.ndarray, np.ndarray]:
+    """(cos t, sin t) of the ``_N_SAMPLES`` evenly spaced angles (each (_N_SAMPLES,) float64)."""
+    t = np.linspace(0.0, 2.0 * np.pi, _N_SAMPLES, endpoint=False)
+    return np.cos(t), np.sin(t)
+
+
 def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[float, float, float],
                     tol_px: float) -> tuple[float, float]:
     """How well a circle explains a region: outline support and disc coverage.
@@ -530,8 +537,8 @@ def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[
     """
     cx, cy, r = circle
     h, w = filled.shape
-    t = np.linspace(0.0, 2.0 * np.pi, _N_SAMPLES, endpoint=False)
-    xs, ys = np.rint(cx + r * np.cos(t)).astype(int), np.rint(cy + r * np.sin(t)).astype(int)
+    cos_t, sin_t = _unit_circle()
+    xs, ys = np.rint(cx + r * cos_t).astype(int), np.rint(cy + r * sin_t).astype(int)
     inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
     support = np.zeros(_N_SAMPLES, bool)
     support[inside] = outline_dist[ys[inside], xs[inside]] <= tol_px
