@@ -133,7 +133,8 @@ def _surface(shape: tuple[int, int], pix: np.ndarray) -> _Surface | None:
     mask[vv - b0, uu - a0] = 1
     filled = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8))
     fv, fu = np.nonzero(filled)
-    (cx, cy), (ra, rb), ang = cv2.minAreaRect(np.stack([fu, fv], axis=1).astype(np.float32))
+    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    (cx, cy), (ra, rb), ang = cv2.minAreaRect(np.concatenate(contours).reshape(-1, 2).astype(np.float32))
     return _Surface(uu, vv, fu, fv, a0, b0, a1, b1, (cx, cy), (ra, rb), float(np.radians(ang)))
 
 
