@@ -37,6 +37,7 @@ instead of ``box``: the mantle of a keg, drum or big roll lying on its side, for
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import cv2
@@ -46,7 +47,7 @@ from pydantic import Field, model_validator
 from framework.geometry import masked_box_filter
 from framework.hookspecs import hookimpl
 from framework.stages import CLASSIFIER, Stage, StageParams
-from framework.types import Capture, Classification, Regions
+from framework.types import Camera, Capture, Classification, Regions
 from plugins.carton_seams import SeamRule, split_at_seams
 
 BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
@@ -57,6 +58,9 @@ NORMAL_REACH_PX = 3
 """A capture normal mixes in points this many pixels away (5x5 smoothing, then 3x3 Sobel): the
 normal spread uses only region pixels at least this far inside the region's border."""
 _N_SAMPLES = 72  # points sampled on a circle to measure outline support
+_PARTIAL_OFFSET = 0.15  # a top whose pixel centroid is this many radii off its circle was seen in part
+_MIN_OBSERVED_ARC = 0.5  # with dropouts: share of the circumference that must be observed ...
+_MIN_VISIBLE_DISC = 0.35  # ... and of the disc that must be region
 
 
 class AreaCircle(Stage):
@@ -79,6 +83,12 @@ class AreaCircle(Stage):
         """Fraction of the circumference that the region outline must follow."""
         circle_min_coverage: float = Field(default=0.75, gt=0.0, le=1.0)
         """Fraction of the circle's disc the (hole-filled) region must cover."""
+        circle_dropouts: bool = False
+        """Beyond the paper: a region without a circle that borders pixels without depth (a
+        specular can lid, a dark cap) is searched again with those pixels as unknown, not as
+        outside the product (:func:`find_circle_with_dropouts`); such a top's centroid (its
+        surface-graph node) is then its circle's centre on its plane, since the mean of the
+        pixels the sensor saw lies off the product's axis."""
         product_max_tilt_deg: float = Field(default=20.0, ge=0.0, le=90.0)
         """A product top (cap, lid, roll end) is flat and level: its normal lies within this angle
         of "up"; sloped fragments (bottle shoulders, film folds) are noise."""
@@ -175,6 +185,7 @@ class AreaCircle(Stage):
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
         seam_parts: list[int] = []
         product_parts: list[int] = []
+        seen_in_part = np.zeros(n, dtype=bool)  # product tops whose circle was found across dropouts
         product_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.rect_min_side_m,
                                 max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
                                 repeat_min_ncc=p.seam_repeat_min_ncc)
@@ -199,6 +210,11 @@ class AreaCircle(Stage):
                 rng = (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z)
                 circ = find_circle(regions, int(regions.ids[i]), rng, p.circle_edge_tol_m * f / z,
                                    p.circle_min_edge_support, p.circle_min_coverage) if stands_out[i] else None
+                if circ is None and p.circle_dropouts and stands_out[i]:
+                    circ = find_circle_with_dropouts(regions, int(regions.ids[i]), capture.valid, rng,
+                                                     p.circle_edge_tol_m * f / z, p.circle_min_edge_support,
+                                                     p.circle_min_coverage)
+                    seen_in_part[i] = circ is not None
                 if circ is not None:
                     labels[i] = PRODUCT_TOP
                     circles[i] = circ
@@ -245,6 +261,13 @@ class AreaCircle(Stage):
                 extra += 1
         idx = np.array([pos[int(r)] for r in refined.ids], dtype=np.int64)
         out_labels = tuple(labels[i] for i in idx)
+        if idx.size:  # a top seen in part: its node is the circle's centre, not its pixels' mean
+            partial = np.concatenate([seen_in_part, np.zeros(len(labels) - n, dtype=bool)])[idx]
+            if p.circle_dropouts:
+                uv = cam.project(refined.centroid)
+                off = np.hypot(uv[:, 0] - circles[idx, 0], uv[:, 1] - circles[idx, 1])
+                partial |= np.nan_to_num(off, nan=0.0) > _PARTIAL_OFFSET * np.nan_to_num(circles[idx, 2], nan=np.inf)
+            refined = centred_on_circles(refined, np.where(partial[:, None], circles[idx], np.nan), cam)
         details = {"circle": circles[idx] if idx.size else np.zeros((0, 3)),
                    "area_m2": refined.area_m2,
                    "border_higher_frac": higher[idx] if idx.size else np.zeros(0)}
@@ -537,7 +560,7 @@ def _unit_circle() -> tuple[np.ndarray, np.ndarray]:
 
 
 def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[float, float, float],
-                    tol_px: float) -> tuple[float, float]:
+                    tol_px: float, unknown: np.ndarray | None = None) -> tuple[float, float]:
     """How well a circle explains a region: outline support and disc coverage.
 
     Parameters
@@ -546,12 +569,15 @@ def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[
     outline_dist : (h, w) float32 distance (px) to the nearest outline pixel.
     circle : (cx, cy, r) in crop pixels.
     tol_px : outline distance counted as support.
+    unknown : optional (h, w) bool, pixels without depth next to the region (a specular lid's
+        dropouts): circumference points there are not counted, disc pixels there count as
+        covered.
 
     Returns
     -------
-    (edge_support, coverage), both in [0, 1]: fraction of the circumference within ``tol_px``
-    of the outline (points outside the crop count as unsupported) and fraction of the disc's
-    pixels inside the region.
+    (edge_support, coverage), both in [0, 1]: fraction of the (observed) circumference within
+    ``tol_px`` of the outline (points outside the crop count as unsupported) and fraction of the
+    disc's pixels inside the region (or unknown).
     """
     cx, cy, r = circle
     h, w = filled.shape
@@ -563,8 +589,19 @@ def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[
     disc = np.zeros_like(filled)
     cv2.circle(disc, (int(round(cx)), int(round(cy))), max(1, int(round(r))), 255, thickness=-1)
     n_disc = int(np.count_nonzero(disc))
-    coverage = float(np.count_nonzero(disc & filled)) / n_disc if n_disc else 0.0
-    return float(support.mean()), coverage
+    if unknown is None:
+        coverage = float(np.count_nonzero(disc & filled)) / n_disc if n_disc else 0.0
+        return float(support.mean()), coverage
+    observed = np.ones(_N_SAMPLES, bool)
+    observed[inside] = ~unknown[ys[inside], xs[inside]]
+    if observed.mean() < _MIN_OBSERVED_ARC:
+        return 0.0, 0.0
+    known_cover = np.where(unknown, 255, filled).astype(np.uint8)
+    coverage = float(np.count_nonzero(disc & known_cover)) / n_disc if n_disc else 0.0
+    visible = float(np.count_nonzero(disc & filled)) / n_disc if n_disc else 0.0
+    if visible < _MIN_VISIBLE_DISC:
+        return 0.0, 0.0
+    return float(support[observed].mean()), coverage
 
 
 def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_px: float,
@@ -609,6 +646,94 @@ def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_
         if support >= min_edge_support and coverage >= min_coverage:
             return cx + a0, cy + b0, r
     return None
+
+
+def find_circle_with_dropouts(regions: Regions, rid: int, valid: np.ndarray, radius_px: tuple[float, float],
+                              tol_px: float, min_edge_support: float, min_coverage: float
+                              ) -> tuple[float, float, float] | None:
+    """The circle of a product top that the sensor saw only in part (a specular lid, a dark cap):
+    like :func:`find_circle`, but pixels without depth next to the region are unknown rather
+    than outside it.
+
+    Candidates are Hough circles of the region joined with its nearby dropouts and a
+    least-squares circle through the region's outline points away from dropouts (the rim the
+    sensor saw); a candidate must be supported by ``min_edge_support`` of its observed
+    circumference and cover ``min_coverage`` of its disc with region or unknown pixels, with at
+    least half of its circumference observed and 35% of its disc region
+    (:func:`circle_evidence`).
+
+    Parameters
+    ----------
+    valid : (H, W) bool, pixels with depth.
+    radius_px, tol_px : as in :func:`find_circle`.
+
+    Returns
+    -------
+    (u, v, r_px) in image pixels, or None (also when the region does not border dropouts).
+    """
+    rmin, rmax = radius_px
+    pad = max(3, int(np.ceil(2 * rmax)) + 2)
+    _, filled, a0, b0 = _filled_crop(regions, rid, pad)
+    h, w = filled.shape
+    reach = 2 * int(np.ceil(rmax)) + 1
+    near = cv2.dilate(filled, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))) > 0
+    unknown = near & ~valid[b0:b0 + h, a0:a0 + w]
+    touching = cv2.dilate(filled, np.ones((3, 3), np.uint8)) > 0
+    if not (unknown & touching).any():
+        return None
+    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    outline = max(contours, key=len).reshape(-1, 2)
+    edge_img = np.full(filled.shape, 255, np.uint8)
+    edge_img[outline[:, 1], outline[:, 0]] = 0
+    outline_dist = cv2.distanceTransform(edge_img, cv2.DIST_L2, 3)
+    near_unknown = cv2.dilate(unknown.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    rim = outline[~near_unknown[outline[:, 1], outline[:, 0]]]
+    candidates: list[tuple[float, float, float]] = []
+    lsq = fit_circle_lsq(rim.astype(np.float64)) if len(rim) >= 8 else None
+    if lsq is not None:
+        candidates.append(lsq)
+    min_r, max_r = max(1, int(np.floor(rmin))), max(2, int(np.ceil(rmax)))
+    votes = max(6, int(0.25 * 2.0 * np.pi * max(rmin, 2.0)))
+    for image in (filled,):
+        found = cv2.HoughCircles(cv2.GaussianBlur(image, (5, 5), 1.0), cv2.HOUGH_GRADIENT, dp=1,
+                                 minDist=max(2.0, rmin), param1=100, param2=votes, minRadius=min_r, maxRadius=max_r)
+        if found is not None:
+            candidates.extend(tuple(float(x) for x in c) for c in np.asarray(found).reshape(-1, 3)[:5])
+    for cx, cy, r in candidates:
+        if not rmin <= r <= rmax:
+            continue
+        support, coverage = circle_evidence(filled, outline_dist, (cx, cy, r), tol_px, unknown)
+        if support >= min_edge_support and coverage >= min_coverage:
+            return cx + a0, cy + b0, r
+    return None
+
+
+def centred_on_circles(regions: Regions, circles: np.ndarray, camera: Camera) -> Regions:
+    """``regions`` with the centroid of every region that has a circle moved to the circle's
+    centre: the camera ray through the circle centre, cut with the plane through the region's
+    centroid along its normal.
+
+    Parameters
+    ----------
+    circles : (N, 3) u, v, r_px per region (NaN rows: no circle, centroid kept).
+    """
+    has = np.isfinite(circles[:, 0]) & np.isfinite(regions.centroid).all(axis=1) \
+        & np.isfinite(regions.normal).all(axis=1)
+    if not has.any():
+        return regions
+    rays = np.stack([(circles[has, 0] - camera.cx) / camera.fx, (circles[has, 1] - camera.cy) / camera.fy,
+                     np.ones(int(has.sum()))], axis=1)
+    n, c = regions.normal[has], regions.centroid[has]
+    denom = np.einsum("ij,ij->i", rays, n)
+    t = np.einsum("ij,ij->i", c, n) / np.where(np.abs(denom) > 1e-9, denom, np.nan)
+    moved = rays * t[:, None]
+    ok = np.isfinite(moved).all(axis=1)
+    centroid = regions.centroid.copy()
+    rows = np.nonzero(has)[0][ok]
+    centroid[rows] = moved[ok]
+    return dataclasses.replace(regions, centroid=centroid)
 
 
 def is_rectangular(regions: Regions, rid: int, side_px: tuple[float, float], max_aspect: float,

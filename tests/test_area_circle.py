@@ -317,3 +317,30 @@ def test_ellipse_is_a_union_of_rectangles(r):
     for wd, hd in rects:
         rebuilt[r - hd:r + hd + 1, r - wd:r + wd + 1] = 1
     np.testing.assert_array_equal(rebuilt, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+
+
+def test_a_lid_seen_in_part_is_found_across_its_dropouts_with_its_true_centre():
+    """Beyond the paper (circle_dropouts): a can lid whose specular half has no depth is a
+    crescent region; with the dropouts as unknown its circle and centre are the lid's."""
+    lid = sb.Disc(0.0, 0.0, 0.033, 0.3)
+    scene = sb.Scene(discs=[lid])
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)
+    points = cap.points.copy()
+    v, u = np.mgrid[0:CAM.height, 0:CAM.width]
+    glare = (truth == 1) & ((u - CAM.cx) ** 2 + (v - CAM.cy + 12) ** 2 < 20 ** 2)  # a highlight off-centre
+    points[glare] = np.nan
+    cap = Capture(intensity=cap.intensity, points=points, camera=CAM)
+    labels = np.where(truth == 1, 1, 2).astype(np.int32)
+    labels[glare] = 0
+    regions = Regions.from_labels(labels, cap)
+    plain = AreaCircle().classify(cap, regions)
+    assert plain.labels[list(plain.regions.ids).index(1)] != "product_top"
+    cls = AreaCircle(AreaCircle.Params(circle_dropouts=True)).classify(cap, regions)
+    i = list(cls.regions.ids).index(1)
+    assert cls.labels[i] == "product_top"
+    u0, v0, r = cls.details["circle"][i]
+    r_true = 0.033 * CAM.fx / (2.8 - 0.3)
+    assert abs(u0 - CAM.cx) < 1.5 and abs(v0 - CAM.cy) < 1.5 and abs(r - r_true) < 2.0
+    centre = cls.regions.centroid[i]  # the surface-graph node: the lid's axis, not the crescent's mean
+    assert np.hypot(centre[0], centre[1]) < 0.002 and abs(centre[2] - 2.5) < 0.003
