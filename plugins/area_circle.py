@@ -49,6 +49,7 @@ from framework.hookspecs import hookimpl
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Camera, Capture, Classification, Regions
 from plugins.carton_seams import SeamRule, split_at_seams
+from plugins.intensity_tops import IntensityCircleRule, intensity_circles
 
 BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
 CURVED = "curved"
@@ -83,6 +84,10 @@ class AreaCircle(Stage):
         """Fraction of the circumference that the region outline must follow."""
         circle_min_coverage: float = Field(default=0.75, gt=0.0, le=1.0)
         """Fraction of the circle's disc the (hole-filled) region must cover."""
+        intensity_circles: bool = False
+        """Beyond the paper: product tops the depth sensor barely saw (black caps, dark film) are
+        found as circles in the intensity image over noise and unassigned pixels
+        (:mod:`plugins.intensity_tops`); their node is the circle's centre."""
         circle_dropouts: bool = False
         """Beyond the paper: a region without a circle that borders pixels without depth (a
         specular can lid, a dark cap) is searched again with those pixels as unknown, not as
@@ -164,6 +169,37 @@ class AreaCircle(Stage):
                 raise ValueError(f"circle_min_radius_m ({self.circle_min_radius_m}) must be smaller than "
                                  f"circle_max_radius_m ({self.circle_max_radius_m})")
             return self
+
+    def _add_intensity_tops(self, capture: Capture, regions: Regions, new_labels: np.ndarray, labels: list[str],
+                            circles: np.ndarray, split_ids: list[int], next_id: int, f: float,
+                            seen_extra: list[tuple[int, tuple[float, float, float]]]) -> tuple[list[int], int]:
+        """Product tops found as circles in the intensity image over noise and unassigned pixels
+        (:func:`plugins.intensity_tops.intensity_circles`): each becomes a new region in
+        ``new_labels`` (in place) with label ``product_top``; returns the updated changed-ids
+        list and next free id, and appends ``(label position, circle)`` to ``seen_extra``."""
+        p = self.params
+        n = len(regions)
+        code = np.zeros(int(new_labels.max()) + 1, np.int8)  # 1 free, 2 taken, 3 other surface
+        code[0] = 1
+        ids = list(regions.ids) + [r for r in split_ids if r >= int(regions.ids.max()) + 1]
+        for rid, lab in zip(ids, labels, strict=False):
+            code[int(rid)] = 1 if lab == NOISE else (2 if lab in (SUPPORT, PRODUCT_TOP) else 3)
+        cls_img = code[new_labels]
+        rule = IntensityCircleRule(min_radius_m=p.circle_min_radius_m, max_radius_m=p.circle_max_radius_m)
+        flat = new_labels.reshape(-1)
+        known = circles[np.isfinite(circles[:, 2])]
+        for u, v, r, pix in intensity_circles(capture, cls_img == 1, cls_img == 2, known, f, rule):
+            pix = pix[flat[pix] >= 0]
+            if pix.size == 0:
+                continue
+            split_ids.extend(int(x) for x in np.unique(flat[pix]) if x > 0)  # noise regions lose pixels
+            flat[pix] = next_id
+            labels.append(PRODUCT_TOP)
+            seen_extra.append((len(labels) - 1, (u, v, r)))
+            split_ids.append(next_id)
+            next_id += 1
+        assert len(labels) >= n
+        return split_ids, next_id
 
     def emitted_labels(self) -> frozenset[str]:
         base = frozenset({BOX, PRODUCT_TOP, NOISE, SUPPORT})
@@ -251,6 +287,14 @@ class AreaCircle(Stage):
                 split_ids.append(next_id)
                 next_id += 1
             split_ids.append(int(regions.ids[i]))
+        seen_extra: list[int] = []  # positions (in labels) of tops found in the intensity image
+        if p.intensity_circles and n:
+            split_ids, next_id = self._add_intensity_tops(capture, regions, new_labels, labels, circles, split_ids,
+                                                          next_id, f, seen_extra)
+            circles = np.vstack([circles, np.full((len(labels) - len(circles), 3), np.nan)])
+            higher = np.append(higher, np.full(len(labels) - len(higher), np.nan))
+            for k, circle in seen_extra:
+                circles[k] = circle
         touched = regions.ids[np.array([lab == PRODUCT_TOP for lab in labels[:n]], dtype=bool)] if n else regions.ids
         refined = regions.relabelled(new_labels, capture, np.concatenate([touched, np.array(split_ids, np.int64)]))
         pos = {int(r): i for i, r in enumerate(regions.ids)}
@@ -262,7 +306,9 @@ class AreaCircle(Stage):
         idx = np.array([pos[int(r)] for r in refined.ids], dtype=np.int64)
         out_labels = tuple(labels[i] for i in idx)
         if idx.size:  # a top seen in part: its node is the circle's centre, not its pixels' mean
-            partial = np.concatenate([seen_in_part, np.zeros(len(labels) - n, dtype=bool)])[idx]
+            partial = np.concatenate([seen_in_part, np.zeros(len(labels) - n, dtype=bool)])
+            partial[[k for k, _ in seen_extra]] = True
+            partial = partial[idx]
             if p.circle_dropouts:
                 uv = cam.project(refined.centroid)
                 off = np.hypot(uv[:, 0] - circles[idx, 0], uv[:, 1] - circles[idx, 1])
