@@ -88,6 +88,9 @@ class AreaCircle(Stage):
         """Beyond the paper: product tops the depth sensor barely saw (black caps, dark film) are
         found as circles in the intensity image over noise and unassigned pixels
         (:mod:`plugins.intensity_tops`); their node is the circle's centre."""
+        intensity_max_radius_m: float = Field(default=0.04, gt=0.0, le=0.5)
+        """Largest radius searched in the intensity image (black caps ~15 mm, can lids ~33 mm;
+        the search costs time in proportion to the radius range)."""
         circle_dropouts: bool = False
         """Beyond the paper: a region without a circle that borders pixels without depth (a
         specular can lid, a dark cap) is searched again with those pixels as unknown, not as
@@ -179,16 +182,24 @@ class AreaCircle(Stage):
         list and next free id, and appends ``(label position, circle)`` to ``seen_extra``."""
         p = self.params
         n = len(regions)
-        code = np.zeros(int(new_labels.max()) + 1, np.int8)  # 1 free, 2 taken, 3 other surface
-        code[0] = 1
+        # 1 unassigned, 2 support, 3 box or other surface, 4 product top, 5 noise
+        code = np.full(int(new_labels.max()) + 1, 1, np.int8)
         ids = list(regions.ids) + [r for r in split_ids if r >= int(regions.ids.max()) + 1]
         for rid, lab in zip(ids, labels, strict=False):
-            code[int(rid)] = 1 if lab == NOISE else (2 if lab in (SUPPORT, PRODUCT_TOP) else 3)
+            code[int(rid)] = {NOISE: 5, SUPPORT: 2, PRODUCT_TOP: 4}.get(lab, 3)
+        code[0] = 1
         cls_img = code[new_labels]
-        rule = IntensityCircleRule(min_radius_m=p.circle_min_radius_m, max_radius_m=p.circle_max_radius_m)
+        load = cls_img >= 3  # the pallet's load: where new tops can be (not the floor's dropouts)
+        if not load.any():
+            return split_ids, next_id
+        rows, cols = np.nonzero(load.any(axis=1))[0], np.nonzero(load.any(axis=0))[0]
+        rule = IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
+                                   max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m))
+        roi = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
         flat = new_labels.reshape(-1)
         known = circles[np.isfinite(circles[:, 2])]
-        for u, v, r, pix in intensity_circles(capture, cls_img == 1, cls_img == 2, known, f, rule):
+        free = (cls_img == 1) | (cls_img == 5)
+        for u, v, r, pix in intensity_circles(capture, free, (cls_img == 2) | (cls_img == 4), known, f, rule, roi):
             pix = pix[flat[pix] >= 0]
             if pix.size == 0:
                 continue

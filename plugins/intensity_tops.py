@@ -45,7 +45,8 @@ class IntensityCircleRule:
 
 
 def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, known: np.ndarray, f: float,
-                      rule: IntensityCircleRule) -> list[tuple[float, float, float, np.ndarray]]:
+                      rule: IntensityCircleRule, roi: tuple[int, int, int, int] | None = None
+                      ) -> list[tuple[float, float, float, np.ndarray]]:
     """Circles of product tops the depth sensor barely saw.
 
     Parameters
@@ -57,6 +58,7 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
         (a paper roll's core, a cap's print) is not another top.
     f : focal length in pixels.
     rule : acceptance thresholds.
+    roi : optional (u0, v0, u1, v1) image window to search (e.g. the pallet's load).
 
     Returns
     -------
@@ -70,17 +72,21 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     z_lo, z_hi = np.percentile(zs, [2, 98])
     r_lo = max(3, int(np.floor(rule.min_radius_m * f / z_hi)))
     r_hi = max(r_lo + 1, int(np.ceil(rule.max_radius_m * f / z_lo)))
-    near_free = cv2.dilate(free.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    image = np.where(near_free, capture.intensity, 0.0)
+    h, w = free.shape
+    u0, v0, u1, v1 = roi if roi is not None else (0, 0, w, h)
+    u0, v0, u1, v1 = max(0, u0 - r_hi), max(0, v0 - r_hi), min(w, u1 + r_hi), min(h, v1 + r_hi)
+    window = (slice(v0, v1), slice(u0, u1))
+    near_free = cv2.dilate(free[window].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    image = np.where(near_free, capture.intensity[window], 0.0)
     image8 = np.clip(image * 255.0, 0, 255).astype(np.uint8)
     found = cv2.HoughCircles(cv2.GaussianBlur(image8, (5, 5), 1.0), cv2.HOUGH_GRADIENT_ALT, dp=1.5,
                              minDist=2.0 * r_lo, param1=300, param2=rule.min_perfectness,
                              minRadius=r_lo, maxRadius=r_hi)
     if found is None:
         return []
-    h, w = free.shape
+    found = np.asarray(found).reshape(-1, 3) + np.array([u0, v0, 0.0])
     out = []
-    for u, v, r in np.asarray(found).reshape(-1, 3):
+    for u, v, r in found:
         box = (max(0, int(u - _RING[1] * r) - 1), max(0, int(v - _RING[1] * r) - 1),
                min(w, int(u + _RING[1] * r) + 2), min(h, int(v + _RING[1] * r) + 2))
         uu, vv = np.meshgrid(np.arange(box[0], box[2]), np.arange(box[1], box[3]))
