@@ -153,20 +153,24 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
     gx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
     gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
     evidence = (cv2.magnitude(gx, gy) >= rule.contrast * _SCHARR_STEP) | ~capture.valid[s.b0:s.b1, s.a0:s.a1]
-    evidence = cv2.dilate(evidence.astype(np.uint8), np.ones((3, 3), np.uint8))[s.fv, s.fu].astype(np.float64)
+    evidence = cv2.dilate(evidence.astype(np.uint8), np.ones((3, 3), np.uint8))[s.fv, s.fu]
+    seam_px = np.flatnonzero(evidence)
     best: tuple[int, float, np.ndarray, np.ndarray] | None = None  # (k, weakest seam, axis, cuts)
     turns = np.radians(np.arange(-rule.max_turn_deg, rule.max_turn_deg + 1e-9, _TURN_STEP_DEG))
+    du, dv = s.fu - s.centre[0], s.fv - s.centre[1]
+    t, t_v = np.empty(du.size), np.empty(du.size)  # buffers reused per turn: positions, their v term
+    bins = np.empty(du.size, np.int64)
     for which, extent in enumerate(s.extents):
         k_max = min(rule.max_parts, int(extent // min_side_px))
         if k_max < 2:
             continue
         for turn in turns:
             axis = s.axis(which, turn)
-            t = (s.fu - s.centre[0]) * axis[0] + (s.fv - s.centre[1]) * axis[1]
+            np.add(np.multiply(du, axis[0], out=t), np.multiply(dv, axis[1], out=t_v), out=t)
             t0 = float(t.min())
-            bins = np.round(t - t0).astype(np.int64)
+            np.rint(np.subtract(t, t0, out=t), out=bins, casting="unsafe")  # = round(t - t0)
             count = np.bincount(bins)
-            frac = np.bincount(bins, weights=evidence, minlength=count.size) / np.maximum(count, 1)
+            frac = np.bincount(bins[seam_px], minlength=count.size) / np.maximum(count, 1)
             frac[count < 0.5 * count.max()] = 0.0
             for k in range(k_max, 1, -1):
                 if best is not None and k < best[0]:
@@ -190,11 +194,22 @@ def _equal_cuts(frac: np.ndarray, k: int, extent: float, centre_bin: float, min_
         hi = int(min(frac.size, np.ceil(centre + _CUT_WINDOW * extent) + 1))
         if hi <= lo:
             return None
-        cut = lo + int(np.argmax(frac[lo:hi]))
-        if frac[cut] < min_span or frac[cut] < float(np.median(frac[lo:hi])) + _SEAM_PROMINENCE:
+        window = frac[lo:hi]
+        cut = lo + int(window.argmax())
+        if frac[cut] < min_span or frac[cut] < _median(window) + _SEAM_PROMINENCE:
             return None
         cuts.append(cut)
     return np.array(cuts, np.int64)
+
+
+def _median(x: np.ndarray) -> float:
+    """``float(np.median(x))`` of a non-empty (n,) float64 array without NaN, without
+    ``np.median``'s overhead (same partition and the same mean of the middle pair)."""
+    half = x.size // 2
+    if x.size % 2:
+        return float(np.partition(x, half)[half])
+    part = np.partition(x, (half - 1, half))
+    return (float(part[half - 1]) + float(part[half])) / 2
 
 
 def repeat_cuts(capture: Capture, s: _Surface, min_side_px: float, px_per_m: float,
@@ -257,12 +272,16 @@ def _repeat_starts(image: np.ndarray, k: int, min_ncc: float) -> np.ndarray | No
         return float(peak), x0 + loc[0] - mx
 
     # print that is uniform along the axis (stripes) matches at any shift: it must not match
-    # half a part away nearly as well as a whole part away
-    off_period, _ = best_match(part / 2)
+    # half a part away nearly as well as a whole part away (only looked at once a part matches)
+    off_period: float | None = None
     starts = []
     for j in range(1, k):
         peak, start = best_match(j * part)
-        if not (peak >= min_ncc and off_period <= peak / 2):
+        if not peak >= min_ncc:
+            return None
+        if off_period is None:
+            off_period = best_match(part / 2)[0]
+        if not off_period <= peak / 2:
             return None
         starts.append(start)
     return np.array(starts, np.float64)

@@ -9,7 +9,7 @@ import numpy as np
 import scene_builder as sb
 
 from framework.types import Capture, Regions
-from plugins.carton_seams import SeamRule, split_at_seams
+from plugins.carton_seams import SeamRule, _median, split_at_seams
 
 CAM = sb.camera(560, 440, 2000.0)  # 1.4 mm/px at 2.8 m
 F = 2000.0
@@ -93,3 +93,10 @@ def test_one_carton_is_not_split_by_its_print_or_stripes_along_it():
     for inten in (unique, stripes):
         cap_i = Capture(intensity=inten, points=cap.points, camera=CAM)
         assert split_at_seams(cap_i, _regions(cap_i, truth), 1, REPEAT, F) is None
+
+
+def test_window_median_equals_numpy_median_exactly():
+    rng = np.random.default_rng(3)
+    for n in range(1, 40):
+        for x in (rng.random(n), np.round(rng.random(n) * 5) / 5, np.zeros(n)):
+            assert _median(x) == float(np.median(x))
