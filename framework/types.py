@@ -138,9 +138,10 @@ class Regions:
     def relabelled(self, labels: np.ndarray, capture: Capture, changed: np.ndarray) -> Regions:
         """Regions of a label image that differs from this one only inside the regions
         ``changed`` (ids; e.g. product tops cut to their circle or merged): the other regions'
-        stats are reused, the changed ones recomputed from their own pixels."""
+        stats are reused, the changed ones recomputed from their own pixels. Only the pixels of
+        regions whose pixels differ are sorted again (:func:`_resort_by_label`)."""
         lab = _checked_labels(labels, capture)
-        order, starts, ends, ids = _sort_by_label(lab.ravel())
+        order, starts, ends, ids, kept = _resort_by_label(self, lab.ravel())
         count = (ends - starts).astype(np.int64)
         changed = np.asarray(changed, dtype=np.int64)
         old_pos = np.searchsorted(self.ids, ids)
@@ -156,20 +157,23 @@ class Regions:
             idx = np.concatenate([order[starts[i]:ends[i]] for i in redo])
             seg_starts = np.concatenate([[0], np.cumsum(count[redo])[:-1]]).astype(np.int64)
             cen[redo], normal[redo], area[redo] = _region_stats(capture, idx, seg_starts, count[redo])
-        return type(self)._assemble(lab, ids, count, area, cen, normal, order, starts, ends, self.debug)
+        bbox = None
+        if ids.size:  # a region with the same pixels keeps its box
+            bbox = np.empty((len(ids), 4), np.int32)
+            bbox[kept >= 0] = self.bbox[kept[kept >= 0]]
+            moved = np.flatnonzero(kept < 0)
+            if moved.size:
+                sub = np.concatenate([order[starts[i]:ends[i]] for i in moved])
+                sub_ends = np.cumsum(count[moved])
+                bbox[moved] = _bboxes(sub, sub_ends - count[moved], sub_ends, lab.shape[1])
+        return type(self)._assemble(lab, ids, count, area, cen, normal, order, starts, ends, self.debug, bbox)
 
     @classmethod
     def _assemble(cls, lab: np.ndarray, ids: np.ndarray, count: np.ndarray, area: np.ndarray, cen: np.ndarray,
                   normal: np.ndarray, order: np.ndarray, starts: np.ndarray, ends: np.ndarray,
-                  debug: Mapping[str, np.ndarray] | None) -> Regions:
-        w = lab.shape[1]
-        if ids.size:
-            # pixels of a label are in memory order: its first and last rows are at its ends
-            uu = order % w
-            bbox = np.stack([np.minimum.reduceat(uu, starts), order[starts] // w,
-                             np.maximum.reduceat(uu, starts), order[ends - 1] // w], 1)
-        else:
-            bbox = np.zeros((0, 4))
+                  debug: Mapping[str, np.ndarray] | None, bbox: np.ndarray | None = None) -> Regions:
+        if bbox is None:
+            bbox = _bboxes(order, starts, ends, lab.shape[1]) if ids.size else np.zeros((0, 4))
         regions = cls(labels=lab, ids=ids, pixel_count=count, area_m2=np.asarray(area, dtype=np.float64),
                       centroid=np.asarray(cen, dtype=np.float64), normal=np.asarray(normal, dtype=np.float64),
                       bbox=bbox.astype(np.int32), debug=dict(debug or {}))
@@ -231,6 +235,59 @@ def _sort_by_label(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     ends = np.cumsum(counts[ids]).astype(np.int64)
     starts = ends - counts[ids]
     return order, starts, ends, ids
+
+
+def _resort_by_label(old: Regions, flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+    """:func:`_sort_by_label` of ``flat`` (the (H*W,) labels of an image that differs from
+    ``old.labels`` in few pixels), plus ``kept``: (N,) int64 position in ``old`` of each region
+    whose pixels are all unchanged, -1 for the others.
+
+    Only the pixels of labels that some differing pixel had or has are sorted again; the
+    other regions' pixel runs are copied from ``old`` (the same runs a full sort gives). When
+    ``old``'s ids are not exactly its labels (a ``Regions`` built by hand), all are sorted again.
+    """
+    old_flat = old.labels.ravel()
+    order0, starts0, ends0 = old._pixel_order
+    n_old = len(old.ids)
+    count0 = ends0 - starts0
+    if int(count0.sum()) != int(np.count_nonzero(old_flat)) or not bool((count0 > 0).all()) or \
+            (n_old > 1 and not bool((np.diff(old.ids) > 0).all())):
+        order, starts, ends, ids = _sort_by_label(flat)
+        return order, starts, ends, ids, np.full(len(ids), -1, np.int64)
+    diff = np.flatnonzero(flat != old_flat)
+    top = max(int(old.ids.max(initial=0)), int(flat[diff].max(initial=0))) + 1
+    touched = np.bincount(old_flat[diff], minlength=top) + np.bincount(flat[diff], minlength=top) > 0
+    keep = ~touched[old.ids]  # regions none of whose pixels changed or was added to
+    # every pixel a touched label has now either changed or had that label before
+    redo = np.zeros(flat.size, bool)
+    redo[diff] = True
+    for i in np.flatnonzero(~keep):
+        redo[order0[starts0[i]:ends0[i]]] = True
+    redo = np.flatnonzero(redo)
+    sub, sub_starts, new_ends, new_ids = _sort_by_label(flat[redo])
+    redo, new_count = redo[sub], new_ends - sub_starts
+    kept_pos = np.flatnonzero(keep)
+    ids = np.concatenate([old.ids[kept_pos], new_ids]).astype(np.int32)  # disjoint: new ids are touched
+    by_id = np.argsort(ids, kind="stable")
+    ids = ids[by_id]
+    count = np.concatenate([count0[kept_pos], new_count]).astype(np.int64)[by_id]
+    runs = [(order0, int(starts0[i]), int(ends0[i])) for i in kept_pos] + \
+           [(redo, int(e - c), int(e)) for e, c in zip(new_ends, new_count, strict=True)]
+    parts = [runs[j] for j in by_id]
+    order = np.concatenate([a[lo:hi] for a, lo, hi in parts]) if parts else np.zeros(0, np.int64)
+    ends = np.cumsum(count).astype(np.int64)
+    kept = np.concatenate([kept_pos, np.full(len(new_ids), -1)]).astype(np.int64)[by_id]
+    return order, ends - count, ends, ids, kept
+
+
+def _bboxes(order: np.ndarray, starts: np.ndarray, ends: np.ndarray, w: int) -> np.ndarray:
+    """(N, 4) ``[u0, v0, u1, v1]`` inclusive of the label-sorted pixel runs ``order[starts:ends]``
+    (flat indices of an image ``w`` wide, each run in memory order: its first and last rows are
+    at its ends)."""
+    uu = order % w
+    return np.stack([np.minimum.reduceat(uu, starts), order[starts] // w,
+                     np.maximum.reduceat(uu, starts), order[ends - 1] // w], 1)
 
 
 def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray,

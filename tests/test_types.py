@@ -1,0 +1,64 @@
+"""Regions built again from an edited label image (``relabelled``) equal regions built from
+scratch: the same pixel runs, ids, counts and boxes; unchanged regions keep their stats."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scene_builder as sb
+
+from framework.types import Regions
+
+
+def _scene():
+    scene = sb.Scene(boxes=[sb.BoxTop(-0.5, -0.3, 0.4, 0.3, 0.5), sb.BoxTop(0.3, 0.2, 0.5, 0.4, 0.3, yaw_deg=20)],
+                     discs=[sb.Disc(-0.4, 0.4, 0.1, 0.4), sb.Disc(0.5, -0.4, 0.08, 0.35)])
+    cap = sb.render(scene)
+    cap.points[100:104, 50:60] = np.nan  # a dropout
+    return cap, sb.label_image(scene)
+
+
+def _edits(labels: np.ndarray) -> list[tuple[np.ndarray, list[int]]]:
+    """Edited label images and the ids whose pixels each edit changes."""
+    cut = labels.copy()
+    cut[:, :160][cut[:, :160] == 3] = 0  # a disc cut in half
+    split = labels.copy()
+    split[:, 170:][split[:, 170:] == 2] = 9  # a box split into a new id
+    merged = labels.copy()
+    merged[merged == 4] = 2  # a disc merged into a box
+    gone = labels.copy()
+    gone[gone == 1] = 0  # a region removed
+    return [(labels.copy(), []), (cut, [3]), (split, [2, 9]), (merged, [2, 4]), (gone, [1])]
+
+
+@pytest.mark.parametrize("case", range(5))
+def test_relabelled_regions_equal_regions_built_from_scratch(case):
+    cap, truth = _scene()
+    old = Regions.from_labels(truth, cap)
+    labels, changed = _edits(truth)[case]
+    new = old.relabelled(labels, cap, np.array(changed, np.int64))
+    ref = Regions.from_labels(labels, cap)
+    for name in ("labels", "ids", "pixel_count", "bbox"):
+        assert np.array_equal(getattr(new, name), getattr(ref, name)), name
+        assert getattr(new, name).dtype == getattr(ref, name).dtype, name
+    for a, b in zip(new._pixel_order, ref._pixel_order, strict=True):
+        assert np.array_equal(a, b)
+    np.testing.assert_allclose(new.centroid, ref.centroid, rtol=1e-12)
+    np.testing.assert_allclose(new.area_m2, ref.area_m2, rtol=1e-12)
+    for rid in old.ids:
+        if rid in new.ids and rid not in changed:  # reused as they were
+            assert np.array_equal(new.centroid[new.index_of[rid]], old.centroid[old.index_of[rid]])
+
+
+def test_relabelled_regions_built_by_hand_are_sorted_from_scratch():
+    cap, truth = _scene()
+    ref = Regions.from_labels(truth, cap)
+    keep = ref.ids != 3  # ids that do not name every labelled pixel
+    hand = Regions(labels=ref.labels, ids=ref.ids[keep], pixel_count=ref.pixel_count[keep],
+                   area_m2=ref.area_m2[keep], centroid=ref.centroid[keep], normal=ref.normal[keep],
+                   bbox=ref.bbox[keep])
+    new = hand.relabelled(truth, cap, np.zeros(0, np.int64))
+    assert np.array_equal(new.ids, ref.ids)
+    assert np.array_equal(new.bbox, ref.bbox)
+    for a, b in zip(new._pixel_order, ref._pixel_order, strict=True):
+        assert np.array_equal(a, b)
