@@ -677,25 +677,29 @@ def refine_product_tops(regions: Regions, labels: list[str], circles: np.ndarray
     order = np.nonzero(prod)[0]  # rectangular product tops (no circle) are kept whole
     # inner circles into outer ones: larger radius first
     order = order[np.argsort(-circles[order, 2], kind="stable")]
-    owner = {int(i): int(i) for i in order}
-    for a_pos, a in enumerate(order):
-        if owner[int(a)] != a:
-            continue
-        for b in order[a_pos + 1:]:
-            if owner[int(b)] != b:
-                continue
-            d = float(np.hypot(*(circles[a, :2] - circles[b, :2])))
-            if d <= concentric_px[a] and d + circles[b, 2] <= circles[a, 2] + concentric_px[a]:
-                owner[int(b)] = int(a)
-    for b, a in owner.items():
-        pix = regions.pixels(int(regions.ids[b]))
-        vv, uu = np.divmod(pix, w)
-        cu, cv_, r = circles[a]
-        inside = (uu - cu) ** 2 + (vv - cv_) ** 2 <= (r + 0.5) ** 2
-        flat = new.reshape(-1)
-        flat[pix[~inside]] = 0
-        if a != b:
-            flat[pix[inside]] = int(regions.ids[a])
+    c = circles[order]
+    d = np.hypot(c[:, None, 0] - c[None, :, 0], c[:, None, 1] - c[None, :, 1])  # (M, M) centre distances px
+    tol = concentric_px[order][:, None]
+    inner = (d <= tol) & (d + c[None, :, 2] <= c[:, None, 2] + tol)  # [a, b]: b lies concentric inside a
+    owner = order.copy()  # owner[k]: position of the region whose circle order[k]'s pixels are cut to
+    for k in range(order.size):
+        if owner[k] == order[k]:
+            later = np.arange(k + 1, order.size)
+            later = later[(owner[later] == order[later]) & inner[k, later]]
+            owner[later] = order[k]
+    if not order.size:
+        return new
+    parts = [regions.pixels(int(regions.ids[b])) for b in order]
+    pix = np.concatenate(parts)
+    counts = np.array([part.size for part in parts], np.int64)
+    radius2 = np.repeat([(circles[a, 2] + 0.5) ** 2 for a in owner], counts)
+    a_px = np.repeat(owner, counts)
+    vv, uu = np.divmod(pix, w)
+    inside = (uu - circles[a_px, 0]) ** 2 + (vv - circles[a_px, 1]) ** 2 <= radius2
+    flat = new.reshape(-1)
+    flat[pix[~inside]] = 0
+    merged = inside & (a_px != np.repeat(order, counts))
+    flat[pix[merged]] = regions.ids[a_px[merged]]
     return new
 
 
