@@ -79,13 +79,12 @@ def fit_plane(points: np.ndarray, threshold_m: float, iterations: int, ransac_po
         return None
     normal, offset = m[:3] / norm, m[3] / norm
     ref = points[::max(1, -(-n // refit_points))].astype(np.float64)
-    mu = ref.mean(axis=0)
     for _ in range(max(1, refits)):
-        near = np.abs(ref @ normal + offset) <= threshold_m
-        if near.sum() < 3:
+        near = ref[np.abs(ref @ normal + offset) <= threshold_m]
+        if len(near) < 3:
             return None
-        mu = ref[near].mean(axis=0)
-        q = ref[near] - mu
+        mu = near.mean(axis=0)
+        q = near - mu
         _, v = np.linalg.eigh(q.T @ q)
         normal = v[:, 0]
         offset = float(-normal @ mu)
@@ -93,6 +92,19 @@ def fit_plane(points: np.ndarray, threshold_m: float, iterations: int, ransac_po
         normal, offset = -normal, -offset
     mask = np.abs(points @ normal.astype(np.float32) + np.float32(offset)) <= threshold_m
     return normal, offset, mask, mu
+
+
+def cross3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two (3,) vectors with the same products and differences, without its
+    per-call overhead (~60 us).
+
+    Returns
+    -------
+    (3,) array of the inputs' result dtype.
+    """
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -109,7 +121,7 @@ def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ref = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = ref - (ref @ normal) * normal
     e1 /= np.linalg.norm(e1)
-    return e1, np.cross(normal, e1)
+    return e1, cross3(normal, e1)
 
 
 def min_area_rect(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, float]]:
@@ -157,7 +169,7 @@ def pose_from_rect(normal: np.ndarray, origin: np.ndarray, e1: np.ndarray, e2: n
     if x[0] < -1e-9 or (abs(x[0]) <= 1e-9 and x[1] < 0):
         x = -x
     pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, np.cross(normal, x), normal
+    pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, cross3(normal, x), normal
     pose[:3, 3] = origin + centre2d[0] * e1 + centre2d[1] * e2
     return pose
 

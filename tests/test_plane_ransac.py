@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.types import Capture, Group, Item, PoseFailure, Regions
-from plugins.plane_ransac import PlaneRansac, edge_inset_m, min_area_rect
+from plugins.plane_ransac import PlaneRansac, cross3, edge_inset_m, min_area_rect
 from plugins.surface_graph import SurfaceGraphGrouper
 
 CAM = sb.camera(480, 400, fx=1000.0)  # 2.3-2.5 mm pixels at these depths
@@ -276,3 +276,12 @@ def test_bulged_top_uses_the_mean_plane_of_a_wider_band():
     assert isinstance(item, Item)
     assert abs(item.size[0] - 0.5) < 0.02 and abs(item.size[1] - 0.3) < 0.02
     assert np.degrees(np.arccos(abs(item.pose[2, 2]))) < 2.0
+
+
+def test_cross3_equals_numpy_cross_exactly():
+    rng = np.random.default_rng(5)
+    for dtype in (np.float64, np.float32):
+        for _ in range(200):
+            a, b = rng.normal(size=(2, 3)).astype(dtype)
+            assert np.array_equal(cross3(a, b), np.cross(a, b))
+            assert cross3(a, b).dtype == np.cross(a, b).dtype
