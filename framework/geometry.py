@@ -154,8 +154,9 @@ def pixel_area_m2(points: np.ndarray, fx: float, fy: float) -> np.ndarray:
     (H, W) float32 square metres; 0 at invalid pixels.
     """
     z = points[..., 2]
-    area = (z * z) * np.float32(1.0 / (fx * fy))
-    return np.where(np.isfinite(area) & (z > 0), area, 0.0).astype(np.float32)
+    area = z * z
+    area *= np.float32(1.0 / (fx * fy))
+    return np.where(np.isfinite(area) & (z > 0), area, np.float32(0.0))
 
 
 def tilt_factor(normal: np.ndarray, centroid: np.ndarray, min_cos: float = 0.25) -> np.ndarray:

@@ -133,7 +133,8 @@ class WatershedEdges(Stage):
                                 capture.filled_planes)
         scale = max(p.crease_depth_m, p.crease_noise_k * robust_sigma(dev, valid))
         c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
-        step = depth_steps(capture.points[..., 2], valid, p.depth_step_m, p.step_noise_k)
+        step = depth_steps(capture.points[..., 2], valid, p.depth_step_m, p.step_noise_k,
+                           capture.filled_planes[2])
         v = edge_value(l, c, p.alpha)
         v[step] = 1.0
         c[step] = 1.0
@@ -327,7 +328,8 @@ def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float
     return 1.4826 * float(np.median(sample)) if sample.size else 0.0
 
 
-def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float) -> np.ndarray:
+def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
+                filled: np.ndarray | None = None) -> np.ndarray:
     """Pixels on either side of a depth discontinuity between two valid 4-neighbours.
 
     The threshold is ``max(step_m, noise_k * sigma)`` where ``sigma`` is the robust (MAD)
@@ -337,14 +339,18 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float)
     ----------
     z : (H, W) float32 depth in metres (NaN where invalid).
     valid : (H, W) bool.
+    filled : (H, W) float32 ``z`` with 0 at invalid pixels (``Capture.filled_planes[2]``) if
+        already computed.
 
     Returns
     -------
     (H, W) bool.
     """
-    zf = np.where(valid, z, 0).astype(np.float32)
-    dzu = np.abs(zf[:, 1:] - zf[:, :-1])
-    dzv = np.abs(zf[1:, :] - zf[:-1, :])
+    zf = np.where(valid, z, 0).astype(np.float32) if filled is None else filled
+    dzu = np.subtract(zf[:, 1:], zf[:, :-1])
+    np.abs(dzu, out=dzu)
+    dzv = np.subtract(zf[1:, :], zf[:-1, :])
+    np.abs(dzv, out=dzv)
     pair_u = valid[:, 1:] & valid[:, :-1]
     pair_v = valid[1:, :] & valid[:-1, :]
     thr = max(step_m, noise_k * robust_sigma(dzu, pair_u))
@@ -427,16 +433,26 @@ def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
     """
     if max_diameter_px < 1.0 or valid.all():
         return np.zeros_like(valid)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8), connectivity=8,
-                                                        ltype=cv2.CV_32S)
-    bw, bh = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT]
+    invalid = np.ascontiguousarray(~valid).view(np.uint8)
+    n, lab = cv2.connectedComponents(invalid, connectivity=8, ltype=cv2.CV_32S)
+    # the holes' boxes and areas from their pixels (cv2's own statistics cost 4x the labelling):
+    # pixels grouped by hole in raster order, so a hole's first and last pixels give its rows
+    pix = np.flatnonzero(invalid)
+    hole = lab.ravel()[pix]
+    by_hole = np.argsort(hole.astype(np.uint16) if n <= 65536 else hole, kind="stable")
+    area = np.bincount(hole, minlength=n)[1:]
+    ends = np.cumsum(area)
+    starts = ends - area
+    v, u = np.divmod(pix[by_hole], valid.shape[1])
+    bw = np.maximum.reduceat(u, starts) - np.minimum.reduceat(u, starts) + 1
+    bh = v[ends - 1] - v[starts] + 1
     side = np.maximum(bw, bh)
-    area = stats[:, cv2.CC_STAT_AREA]
     # compact only: a short piece of a gap line between two items (1 x 4 px) is no dropout
     compact = (side <= 2) | (np.minimum(bw, bh) * 2 >= side)
     small = compact & (side <= max_diameter_px) & (area <= np.pi / 4.0 * max_diameter_px**2 + 1)
-    small[0] = False  # label 0 is the valid pixels
-    return small[lab]
+    out = np.zeros(valid.shape, bool)
+    out.ravel()[pix] = small[hole - 1]
+    return out
 
 
 def edge_value(l: np.ndarray, c: np.ndarray, alpha: float) -> np.ndarray:
@@ -590,14 +606,16 @@ def split_and_filter(labels: np.ndarray, allowed: np.ndarray, pixel_area_m2: np.
     -------
     (H, W) int32 labels numbered 1..N (0 = no region).
     """
-    keep = ((labels > 0) & allowed).astype(np.uint8)
+    keep = np.logical_and(labels > 0, allowed).view(np.uint8)
     n, comp = cv2.connectedComponents(keep, connectivity=4, ltype=cv2.CV_32S)
     area = np.bincount(comp.ravel(), weights=pixel_area_m2.ravel(), minlength=n)
     ok = area >= min_area_m2
     ok[0] = False
+    if ok[1:].all():
+        return comp  # every piece is kept: the numbering is already 1..N
     lut = np.zeros(n, np.int32)
     lut[ok] = np.arange(1, int(ok.sum()) + 1, dtype=np.int32)
-    return lut[comp]
+    return np.take(lut, comp)
 
 
 @hookimpl

@@ -206,3 +206,32 @@ def test_working_resolution_stride_keeps_faces_and_labels_every_pixel():
         np.testing.assert_allclose(fast.area_m2[fast.index_of[rid_fast]], full.area_m2[full.index_of[rid_full]],
                                    rtol=0.05 if k <= 2 else 0.3)
     assert len(fast) == len(full)
+
+
+def _small_holes_by_cv2_stats(valid: np.ndarray, d: float) -> np.ndarray:
+    """The rule of ``we.small_holes`` on ``cv2.connectedComponentsWithStats`` boxes."""
+    import cv2
+    n, lab, stats, _ = cv2.connectedComponentsWithStats((~valid).astype(np.uint8), connectivity=8)
+    bw, bh, area = stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT], stats[:, cv2.CC_STAT_AREA]
+    side = np.maximum(bw, bh)
+    small = ((side <= 2) | (np.minimum(bw, bh) * 2 >= side)) & (side <= d) & (area <= np.pi / 4.0 * d**2 + 1)
+    small[0] = False
+    return small[lab]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_small_holes_match_the_rule_on_opencv_component_statistics(seed):
+    rng = np.random.default_rng(seed)
+    valid = rng.random((120, 160)) > 0.15  # speckle: many holes of every shape
+    valid[40:44, :] = False  # a gap line across
+    valid[70:80, 30:38] = False  # a compact hole
+    valid[0, :5] = False  # touching the border
+    for d in (1.5, 4.0, 9.0):
+        assert np.array_equal(we.small_holes(valid, d), _small_holes_by_cv2_stats(valid, d))
+
+
+def test_small_holes_with_more_holes_than_16_bit_labels():
+    valid = np.ones((780, 780), bool)
+    valid[::3, ::3] = False  # 67600 isolated dropouts
+    valid[300:302, 100:140] = False  # and a gap line
+    assert np.array_equal(we.small_holes(valid, 4.0), _small_holes_by_cv2_stats(valid, 4.0))
