@@ -223,14 +223,30 @@ def _checked_labels(labels: np.ndarray, capture: Capture) -> np.ndarray:
 def _sort_by_label(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Pixel indices sorted by label (background dropped), segment starts/ends and the ids.
 
-    A stable sort (a radix sort when labels fit 16 bits), so each label's pixels stay in memory
-    order; the segment bounds come from the label counts rather than a scan of the sorted ids.
+    What a stable argsort of the labels gives, so each label's pixels stay in memory order, but
+    sorting the runs of equal labels (far fewer than pixels; a radix sort when labels fit 16
+    bits) and expanding them again; the segment bounds come from the run lengths per label.
     """
-    top = int(flat.max()) if flat.size else 0
-    key = flat.astype(np.uint16) if top < 65536 else flat
-    order = np.argsort(key, kind="stable")
-    counts = np.bincount(flat, minlength=1) if flat.size else np.zeros(1, np.int64)
-    order = order[int(counts[0]):]
+    if not flat.size:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int32)
+    change = np.flatnonzero(flat[1:] != flat[:-1])
+    run_start = np.empty(change.size + 1, np.int64)
+    run_start[0] = 0
+    run_start[1:] = change + 1
+    run_len = np.diff(run_start, append=flat.size)
+    run_lab = flat[run_start]
+    fg = run_lab != 0
+    run_start, run_len, run_lab = run_start[fg], run_len[fg], run_lab[fg]
+    top = int(run_lab.max(initial=0))
+    by = np.argsort(run_lab.astype(np.uint16) if top < 65536 else run_lab, kind="stable")
+    run_start, run_len, run_lab = run_start[by], run_len[by], run_lab[by]
+    run_end = np.cumsum(run_len)
+    order = np.ones(int(run_end[-1]) if run_end.size else 0, np.int64)  # steps between pixels
+    if order.size:
+        order[0] = run_start[0]
+        order[run_end[:-1]] = run_start[1:] - (run_start[:-1] + run_len[:-1] - 1)
+        np.cumsum(order, out=order)
+    counts = np.bincount(run_lab, weights=run_len, minlength=top + 1).astype(np.int64)
     ids = np.flatnonzero(counts[1:]).astype(np.int32) + np.int32(1)
     ends = np.cumsum(counts[ids]).astype(np.int64)
     starts = ends - counts[ids]

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scene_builder as sb
 
-from framework.types import Regions
+from framework.types import Regions, _sort_by_label
 
 
 def _scene():
@@ -62,3 +62,24 @@ def test_relabelled_regions_built_by_hand_are_sorted_from_scratch():
     assert np.array_equal(new.bbox, ref.bbox)
     for a, b in zip(new._pixel_order, ref._pixel_order, strict=True):
         assert np.array_equal(a, b)
+
+
+def _stable_argsort_by_label(flat: np.ndarray):
+    """The reference: a stable argsort of the labels, background dropped."""
+    order = np.argsort(flat, kind="stable")
+    counts = np.bincount(flat, minlength=1) if flat.size else np.zeros(1, np.int64)
+    ids = np.flatnonzero(counts[1:]).astype(np.int32) + np.int32(1)
+    ends = np.cumsum(counts[ids]).astype(np.int64)
+    return order[int(counts[0]):], ends - counts[ids], ends, ids
+
+
+def test_sort_by_label_equals_a_stable_argsort():
+    rng = np.random.default_rng(2)
+    runs = rng.integers(1, 30, 300)
+    cases = [np.zeros(0, np.int32), np.zeros(10, np.int32), np.array([5], np.int32),
+             np.array([0, 3, 3, 0, 2, 3], np.int32), rng.integers(0, 4, 1000).astype(np.int32),
+             rng.integers(0, 70000, 5000).astype(np.int32),  # labels beyond 16 bits
+             np.repeat(rng.integers(0, 50, 300), runs).astype(np.int32)]
+    for flat in cases:
+        for got, want in zip(_sort_by_label(flat), _stable_argsort_by_label(flat), strict=True):
+            assert np.array_equal(got, want) and got.dtype == want.dtype
