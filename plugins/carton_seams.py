@@ -28,6 +28,8 @@ _SEAM_PROMINENCE = 0.3  # a seam band's evidence exceeds the median of its searc
 _REPEAT_MARGIN = 0.06  # the print of a part is compared without this fraction at each border
 _REPEAT_SHIFT = 0.05  # parts may be offset by this fraction of their length (gaps, misalignment)
 _HIGHPASS_M = 0.01  # print is compared after removing shading smoother than this (metres)
+_ROUND_MAGIC = np.float64(2.0**52)  # from here on float64 has no fraction bits
+_ROUND_MAGIC_BITS = _ROUND_MAGIC.view(np.int64)
 
 
 @dataclass(frozen=True)
@@ -159,16 +161,15 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
     turns = np.radians(np.arange(-rule.max_turn_deg, rule.max_turn_deg + 1e-9, _TURN_STEP_DEG))
     du, dv = s.fu - s.centre[0], s.fv - s.centre[1]
     t, t_v = np.empty(du.size), np.empty(du.size)  # buffers reused per turn: positions, their v term
-    bins = np.empty(du.size, np.int64)
     for which, extent in enumerate(s.extents):
         k_max = min(rule.max_parts, int(extent // min_side_px))
-        if k_max < 2:
-            continue
+        if k_max < 2 or (best is not None and k_max < best[0]):
+            continue  # (no split of this axis could beat the one found)
         for turn in turns:
             axis = s.axis(which, turn)
             np.add(np.multiply(du, axis[0], out=t), np.multiply(dv, axis[1], out=t_v), out=t)
             t0 = float(t.min())
-            np.rint(np.subtract(t, t0, out=t), out=bins, casting="unsafe")  # = round(t - t0)
+            bins = _round_in_place(np.subtract(t, t0, out=t))  # round(t - t0)
             count = np.bincount(bins)
             frac = np.bincount(bins[seam_px], minlength=count.size) / np.maximum(count, 1)
             frac[count < 0.5 * count.max()] = 0.0
@@ -182,6 +183,17 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
                         best = (k, weakest, axis, cuts.astype(np.float64) + t0)
                     break
     return None if best is None else (best[2], best[3])
+
+
+def _round_in_place(x: np.ndarray) -> np.ndarray:
+    """``np.rint(x).astype(np.int64)`` of a (P,) float64 array with ``0 <= x < 2**52``, twice as
+    fast: adding 2^52 rounds ``x`` half to even (the sum has no fraction bits) and leaves the
+    integer in the low bits, so the sum's bits minus 2^52's are it. Overwrites ``x``; returns an
+    int64 view of it."""
+    np.add(x, _ROUND_MAGIC, out=x)
+    bins = x.view(np.int64)
+    np.subtract(bins, _ROUND_MAGIC_BITS, out=bins)
+    return bins
 
 
 def _equal_cuts(frac: np.ndarray, k: int, extent: float, centre_bin: float, min_span: float) -> np.ndarray | None:

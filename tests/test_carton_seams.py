@@ -9,7 +9,7 @@ import numpy as np
 import scene_builder as sb
 
 from framework.types import Capture, Regions
-from plugins.carton_seams import SeamRule, _median, split_at_seams
+from plugins.carton_seams import SeamRule, _median, _round_in_place, split_at_seams
 
 CAM = sb.camera(560, 440, 2000.0)  # 1.4 mm/px at 2.8 m
 F = 2000.0
@@ -100,3 +100,10 @@ def test_window_median_equals_numpy_median_exactly():
     for n in range(1, 40):
         for x in (rng.random(n), np.round(rng.random(n) * 5) / 5, np.zeros(n)):
             assert _median(x) == float(np.median(x))
+
+
+def test_round_in_place_equals_rint_including_ties():
+    rng = np.random.default_rng(4)
+    x = np.concatenate([rng.random(10000) * 3000, np.arange(0, 100, 0.5), np.nextafter(np.arange(0.5, 100), 0),
+                        np.nextafter(np.arange(0.5, 100), 1), [0.0, 2.0**51]])
+    assert np.array_equal(_round_in_place(x.copy()), np.rint(x).astype(np.int64))
