@@ -183,8 +183,9 @@ class AreaCircle(Stage):
         p = self.params
         n = len(regions)
         # 1 unassigned, 2 support, 3 box or other surface, 4 product top, 5 noise
-        code = np.full(int(new_labels.max()) + 1, 1, np.int8)
         ids = list(regions.ids) + [r for r in split_ids if r >= int(regions.ids.max()) + 1]
+        # sized for every id: a region may have lost all its pixels to refinement or a split
+        code = np.full(max(int(new_labels.max()), int(max(ids))) + 1, 1, np.int8)
         for rid, lab in zip(ids, labels, strict=False):
             code[int(rid)] = {NOISE: 5, SUPPORT: 2, PRODUCT_TOP: 4}.get(lab, 3)
         code[0] = 1

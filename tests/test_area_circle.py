@@ -344,3 +344,23 @@ def test_a_lid_seen_in_part_is_found_across_its_dropouts_with_its_true_centre():
     assert abs(u0 - CAM.cx) < 1.5 and abs(v0 - CAM.cy) < 1.5 and abs(r - r_true) < 2.0
     centre = cls.regions.centroid[i]  # the surface-graph node: the lid's axis, not the crescent's mean
     assert np.hypot(centre[0], centre[1]) < 0.002 and abs(centre[2] - 2.5) < 0.003
+
+
+def test_intensity_tops_when_refinement_emptied_the_highest_region_id():
+    """Regression (tight scene 27): a region that refinement or a split emptied (its id no longer
+    in the label image) must not break the intensity-circle search over the ids."""
+    cap = sb.render(sb.Scene(discs=[sb.Disc(0.0, 0.0, 0.02, 0.3, albedo=0.05)]), CAM)
+    truth = sb.label_image(sb.Scene(discs=[sb.Disc(0.0, 0.0, 0.02, 0.3)]), CAM)
+    labels = np.where(truth == 0, 1, 2).astype(np.int32)
+    labels[:5, :5] = 3  # a small region with the highest id ...
+    regions = Regions.from_labels(labels, cap)
+    emptied = regions.labels.copy()
+    emptied[emptied == 3] = 0  # ... that refinement emptied
+    out_labels = ["support", "noise", "noise"]
+    circles = np.full((3, 3), np.nan)
+    seen: list = []
+    classifier = AreaCircle(AreaCircle.Params(intensity_circles=True))
+    split_ids, next_id = classifier._add_intensity_tops(cap, regions, emptied, out_labels, circles, [], 4,
+                                                        2000.0, seen)
+    assert next_id == 5 and out_labels[-1] == "product_top" and len(seen) == 1  # the dark disc
+    assert 2 in split_ids and 4 in split_ids
