@@ -162,7 +162,7 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
     du, dv = s.fu - s.centre[0], s.fv - s.centre[1]
     t, t_v = np.empty(du.size), np.empty(du.size)  # buffers reused per turn: positions, their v term
     for which, extent in enumerate(s.extents):
-        k_max = min(rule.max_parts, int(extent // min_side_px))
+        k_max = int(min(rule.max_parts, extent // max(min_side_px, 1e-9)))  # tiny sides: max_parts
         if k_max < 2 or (best is not None and k_max < best[0]):
             continue  # (no split of this axis could beat the one found)
         for turn in turns:
@@ -250,7 +250,7 @@ def repeat_cuts(capture: Capture, s: _Surface, min_side_px: float, px_per_m: flo
     best: tuple[int, np.ndarray, np.ndarray] | None = None
     for which, image in enumerate((highpass, np.ascontiguousarray(highpass.T))):
         length = image.shape[1]
-        for k in range(min(rule.max_parts, int(length // min_side_px)), 1, -1):
+        for k in range(int(min(rule.max_parts, length // max(min_side_px, 1e-9))), 1, -1):
             if best is not None and k <= best[0]:
                 break
             starts = _repeat_starts(image, k, rule.repeat_min_ncc)

@@ -69,10 +69,15 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     zs = z[free & valid]
     if zs.size < 50:
         return []
-    z_lo, z_hi = np.percentile(zs, [2, 98])
-    r_lo = max(3, int(np.floor(rule.min_radius_m * f / z_hi)))
-    r_hi = max(r_lo + 1, int(np.ceil(rule.max_radius_m * f / z_lo)))
+    z_lo, z_hi = (float(x) for x in np.percentile(zs, [2, 98]))
     h, w = free.shape
+    if not (np.isfinite(z_lo) and np.isfinite(z_hi) and z_lo > 0):
+        return []
+    r_lo = max(3.0, np.floor(rule.min_radius_m * f / z_hi))
+    r_hi = min(np.ceil(rule.max_radius_m * f / z_lo), max(h, w) / 2.0)  # radii beyond the image: none
+    if not r_hi > r_lo:
+        return []
+    r_lo, r_hi = int(r_lo), int(r_hi)
     u0, v0, u1, v1 = roi if roi is not None else (0, 0, w, h)
     u0, v0, u1, v1 = max(0, u0 - r_hi), max(0, v0 - r_hi), min(w, u1 + r_hi), min(h, v1 + r_hi)
     window = (slice(v0, v1), slice(u0, u1))

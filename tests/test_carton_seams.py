@@ -107,3 +107,11 @@ def test_round_in_place_equals_rint_including_ties():
     x = np.concatenate([rng.random(10000) * 3000, np.arange(0, 100, 0.5), np.nextafter(np.arange(0.5, 100), 0),
                         np.nextafter(np.arange(0.5, 100), 1), [0.0, 2.0**51]])
     assert np.array_equal(_round_in_place(x.copy()), np.rint(x).astype(np.int64))
+
+
+def test_a_vanishing_minimum_side_is_capped_not_a_crash():
+    """Regression (long fuzz run): seam_min_side_m = 5e-324 made the part count infinite."""
+    _, cap, truth = _block(2, 1)
+    rule = SeamRule(min_span=1.0, contrast=0.1, min_side_m=5e-324, repeat_min_ncc=0.5)
+    out = split_at_seams(cap, _regions(cap, truth), 1, rule, F)
+    assert out is None or int(out[1].max()) <= rule.max_parts ** 2

@@ -238,7 +238,8 @@ def test_fuzz_plugin_params(kind, name, data):
             engine = Engine(load_config(path), pm=PM, registry=REGISTRY)
         except ConfigError as exc:
             msg = str(exc)
-            assert "params.yaml" in msg and ".params" in msg and "\n" not in msg, msg
+            # a param that makes the classifier emit a label no route handles is a config error too
+            assert "params.yaml" in msg and (".params" in msg or "no route handles" in msg) and "\n" not in msg, msg
             return
     for capture in SCENES:  # valid params: the pipeline must run (a StageError is a plugin crash)
         result = engine.run(capture)

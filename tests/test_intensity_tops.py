@@ -72,3 +72,11 @@ def test_texture_without_circles_gives_no_tops():
     truth = sb.label_image(scene, CAM)
     free = truth > 0
     assert intensity_circles(cap, free, np.zeros_like(free), np.zeros((0, 3)), F, RULE) == []
+
+
+def test_extreme_depths_give_no_circles_and_no_crash():
+    """Regression (long fuzz run): sub-millimetre depths made the radius range overflow OpenCV's int."""
+    cap, truth, _ = _black_caps()
+    tiny = Capture(intensity=cap.intensity, points=cap.points * 1e-9, camera=CAM)
+    free = truth > 0
+    assert isinstance(intensity_circles(tiny, free, np.zeros_like(free), np.zeros((0, 3)), F, RULE), list)
