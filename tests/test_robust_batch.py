@@ -170,17 +170,19 @@ def test_interrupted_capture_write_leaves_no_temp_files(tmp_path, two_box_scene,
 
 
 def test_sigint_to_a_running_batch_leaves_only_complete_files(make_scenes, tmp_path):
-    """Ctrl-C from outside: a real ``depal run`` subprocess over 40 scenes gets SIGINT mid-batch
-    (>= 0.2 s per scene, so the batch cannot finish before the signal even on a loaded machine)."""
-    dirs = make_scenes([f"s{i:02d}" for i in range(40)])
+    """Ctrl-C from outside: a real ``depal run`` subprocess over 30 scenes gets SIGINT mid-batch."""
+    dirs = make_scenes([f"s{i:02d}" for i in range(30)])
     cfg = tmp_path / "slow.yaml"
     cfg.write_text(yaml.safe_dump({**FAULTY_CONFIG, "segmenter": {"plugin": "faulty_depth",
-                                                                  "params": {"delay_s": 0.2}}}))
+                                                                  "params": {"delay_s": 0.05}}}))
     out = tmp_path / "res"
     env = {**os.environ, "DEPAL_PLUGINS": "toy_plugins,faulty_plugins",
            "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen([sys.executable, "-m", "framework.cli", "run", *map(str, dirs), "--config", str(cfg),
-                             "--out-dir", str(out), "--quiet"], env=env, stderr=subprocess.PIPE, text=True)
+                             "--out-dir", str(out), "--quiet"], env=env, stderr=subprocess.PIPE, text=True,
+                            # a runner started in the background (`cmd &`) ignores SIGINT and its
+                            # children inherit that: give the child the default disposition
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and (not out.exists() or len(list(out.glob("*.json"))) < 3):
         time.sleep(0.01)
@@ -189,5 +191,5 @@ def test_sigint_to_a_running_batch_leaves_only_complete_files(make_scenes, tmp_p
     assert proc.returncode == 130, err
     assert "interrupted; only complete files were written" in err and "Traceback" not in err
     done = assert_only_complete_results(out)
-    assert 3 <= len(done) < 40
+    assert 3 <= len(done) < 30
     assert done == [f"s{i:02d}.json" for i in range(len(done))]  # in order, none skipped
