@@ -28,6 +28,7 @@ from framework.types import Capture
 
 _RING = (1.15, 1.5)  # the ring compared with a disc spans these multiples of its radius
 _MAX_TAKEN = 0.3  # a circle on more than this fraction of found product tops or support is skipped
+_CANNY_HIGH = 450  # Canny threshold of the circle search: rims are strong edges; 300 doubles the time, finds less
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     image = np.where(near_free, capture.intensity[window], 0.0)
     image8 = np.clip(image * 255.0, 0, 255).astype(np.uint8)
     found = cv2.HoughCircles(cv2.GaussianBlur(image8, (5, 5), 1.0), cv2.HOUGH_GRADIENT_ALT, dp=1.5,
-                             minDist=2.0 * r_lo, param1=300, param2=rule.min_perfectness,
+                             minDist=2.0 * r_lo, param1=_CANNY_HIGH, param2=rule.min_perfectness,
                              minRadius=r_lo, maxRadius=r_hi)
     if found is None:
         return []
