@@ -28,7 +28,8 @@ from framework.types import Capture
 
 _RING = (1.15, 1.5)  # the ring compared with a disc spans these multiples of its radius
 _MAX_TAKEN = 0.3  # a circle on more than this fraction of found product tops or support is skipped
-_CANNY_HIGH = 450  # Canny threshold of the circle search: rims are strong edges; 300 doubles the time, finds less
+_CANNY_HIGH = 300  # Canny threshold of the circle search (8-bit intensity gradient); 450 halves its time and
+# gains 0.5 point on table1 but loses 6 points on the noisier, lower-contrast RGB-D profile
 
 
 @dataclass(frozen=True)
