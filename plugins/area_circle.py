@@ -234,12 +234,10 @@ class AreaCircle(Stage):
         seam_parts: list[int] = []
         product_parts: list[int] = []
         seen_in_part = np.zeros(n, dtype=bool)  # product tops whose circle was found across dropouts
-        product_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.rect_min_side_m,
-                                max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
-                                repeat_min_ncc=p.seam_repeat_min_ncc)
         seam_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.seam_min_side_m,
                              max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
                              repeat_min_ncc=p.seam_repeat_min_ncc)
+        product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m)  # a pack's products
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
@@ -580,11 +578,56 @@ def _filled_crop(regions: Regions, rid: int, pad: int) -> tuple[np.ndarray, np.n
     a0, b0 = max(0, u0 - pad), max(0, v0 - pad)
     a1, b1 = min(ww, u1 + pad + 1), min(hh, v1 + pad + 1)
     mask = np.where(regions.labels[b0:b1, a0:a1] == rid, 255, 0).astype(np.uint8)
+    return mask, hole_filled(mask), a0, b0
+
+
+def hole_filled(mask: np.ndarray) -> np.ndarray:
+    """A (h, w) uint8 0/255 mask with the holes of its blobs filled (outer contours drawn filled)."""
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     filled = np.zeros_like(mask)
     if contours:
         cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
-    return mask, filled, a0, b0
+    return filled
+
+
+def outline_distance(filled: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The longest outer outline of a hole-filled mask, ``(M, 2)`` x/y crop pixels, and the
+    (h, w) float32 distance (px) of every pixel to it; None for an empty mask."""
+    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return None
+    outline = max(contours, key=len).reshape(-1, 2)
+    edge_img = np.full(filled.shape, 255, np.uint8)
+    edge_img[outline[:, 1], outline[:, 0]] = 0
+    return outline, cv2.distanceTransform(edge_img, cv2.DIST_L2, 3)
+
+
+def hough_candidates(filled: np.ndarray, radius_px: tuple[float, float]) -> list[tuple[float, float, float]]:
+    """Up to 5 Hough circles (cx, cy, r) of a hole-filled mask within the radius range (px)."""
+    rmin, rmax = radius_px
+    if max(filled.shape) < 2 * rmin:
+        return []
+    blurred = cv2.GaussianBlur(filled, (5, 5), 1.0)
+    min_r, max_r = max(1, int(np.floor(rmin))), max(2, int(np.ceil(rmax)))
+    votes = max(6, int(0.25 * 2.0 * np.pi * max(rmin, 2.0)))
+    found = cv2.HoughCircles(blurred, cv2.HOUGH_GRADIENT, dp=1, minDist=max(2.0, rmin),
+                             param1=100, param2=votes, minRadius=min_r, maxRadius=max_r)
+    if found is None:
+        return []
+    return [tuple(float(x) for x in c) for c in np.asarray(found).reshape(-1, 3)[:5]]
+
+
+def first_supported(candidates: list[tuple[float, float, float]], filled: np.ndarray, outline_dist: np.ndarray,
+                    radius_px: tuple[float, float], tol_px: float, min_edge_support: float, min_coverage: float,
+                    unknown: np.ndarray | None = None) -> tuple[float, float, float] | None:
+    """The first candidate circle in the radius range that :func:`circle_evidence` accepts."""
+    for cx, cy, r in candidates:
+        if not radius_px[0] <= r <= radius_px[1]:
+            continue
+        support, coverage = circle_evidence(filled, outline_dist, (cx, cy, r), tol_px, unknown)
+        if support >= min_edge_support and coverage >= min_coverage:
+            return cx, cy, r
+    return None
 
 
 def fit_circle_lsq(xy: np.ndarray) -> tuple[float, float, float] | None:
@@ -675,35 +718,18 @@ def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_
     -------
     (u, v, r_px) in image pixels, or None.
     """
-    rmin, rmax = radius_px
     pad = max(3, int(np.ceil(tol_px)) + 2)
     _, filled, a0, b0 = _filled_crop(regions, rid, pad)
-    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
+    found = outline_distance(filled)
+    if found is None:
         return None
-    outline = max(contours, key=len).reshape(-1, 2)
-    edge_img = np.full(filled.shape, 255, np.uint8)
-    edge_img[outline[:, 1], outline[:, 0]] = 0
-    outline_dist = cv2.distanceTransform(edge_img, cv2.DIST_L2, 3)
-    candidates: list[tuple[float, float, float]] = []
-    if max(filled.shape) >= 2 * rmin:
-        blurred = cv2.GaussianBlur(filled, (5, 5), 1.0)
-        min_r, max_r = max(1, int(np.floor(rmin))), max(2, int(np.ceil(rmax)))
-        votes = max(6, int(0.25 * 2.0 * np.pi * max(rmin, 2.0)))
-        found = cv2.HoughCircles(blurred, cv2.HOUGH_GRADIENT, dp=1, minDist=max(2.0, rmin),
-                                 param1=100, param2=votes, minRadius=min_r, maxRadius=max_r)
-        if found is not None:
-            candidates.extend(tuple(float(x) for x in c) for c in np.asarray(found).reshape(-1, 3)[:5])
+    outline, outline_dist = found
+    candidates = hough_candidates(filled, radius_px)
     lsq = fit_circle_lsq(outline.astype(np.float64))
     if lsq is not None:
         candidates.append(lsq)
-    for cx, cy, r in candidates:
-        if not rmin <= r <= rmax:
-            continue
-        support, coverage = circle_evidence(filled, outline_dist, (cx, cy, r), tol_px)
-        if support >= min_edge_support and coverage >= min_coverage:
-            return cx + a0, cy + b0, r
-    return None
+    circle = first_supported(candidates, filled, outline_dist, radius_px, tol_px, min_edge_support, min_coverage)
+    return None if circle is None else (circle[0] + a0, circle[1] + b0, circle[2])
 
 
 def find_circle_with_dropouts(regions: Regions, rid: int, valid: np.ndarray, radius_px: tuple[float, float],
@@ -713,12 +739,11 @@ def find_circle_with_dropouts(regions: Regions, rid: int, valid: np.ndarray, rad
     like :func:`find_circle`, but pixels without depth next to the region are unknown rather
     than outside it.
 
-    Candidates are Hough circles of the region joined with its nearby dropouts and a
-    least-squares circle through the region's outline points away from dropouts (the rim the
-    sensor saw); a candidate must be supported by ``min_edge_support`` of its observed
-    circumference and cover ``min_coverage`` of its disc with region or unknown pixels, with at
-    least half of its circumference observed and 35% of its disc region
-    (:func:`circle_evidence`).
+    Candidates are a least-squares circle through the region's outline points away from
+    dropouts (the rim the sensor saw), then Hough circles of the region; a candidate must be
+    supported by ``min_edge_support`` of its observed circumference and cover ``min_coverage``
+    of its disc with region or unknown pixels, with at least half of its circumference observed
+    and 35% of its disc region (:func:`circle_evidence`).
 
     Parameters
     ----------
@@ -729,7 +754,7 @@ def find_circle_with_dropouts(regions: Regions, rid: int, valid: np.ndarray, rad
     -------
     (u, v, r_px) in image pixels, or None (also when the region does not border dropouts).
     """
-    rmin, rmax = radius_px
+    rmax = radius_px[1]
     pad = max(3, int(np.ceil(2 * rmax)) + 2)
     _, filled, a0, b0 = _filled_crop(regions, rid, pad)
     h, w = filled.shape
@@ -739,33 +764,17 @@ def find_circle_with_dropouts(regions: Regions, rid: int, valid: np.ndarray, rad
     touching = cv2.dilate(filled, np.ones((3, 3), np.uint8)) > 0
     if not (unknown & touching).any():
         return None
-    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
+    found = outline_distance(filled)
+    if found is None:
         return None
-    outline = max(contours, key=len).reshape(-1, 2)
-    edge_img = np.full(filled.shape, 255, np.uint8)
-    edge_img[outline[:, 1], outline[:, 0]] = 0
-    outline_dist = cv2.distanceTransform(edge_img, cv2.DIST_L2, 3)
+    outline, outline_dist = found
     near_unknown = cv2.dilate(unknown.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
     rim = outline[~near_unknown[outline[:, 1], outline[:, 0]]]
-    candidates: list[tuple[float, float, float]] = []
     lsq = fit_circle_lsq(rim.astype(np.float64)) if len(rim) >= 8 else None
-    if lsq is not None:
-        candidates.append(lsq)
-    min_r, max_r = max(1, int(np.floor(rmin))), max(2, int(np.ceil(rmax)))
-    votes = max(6, int(0.25 * 2.0 * np.pi * max(rmin, 2.0)))
-    for image in (filled,):
-        found = cv2.HoughCircles(cv2.GaussianBlur(image, (5, 5), 1.0), cv2.HOUGH_GRADIENT, dp=1,
-                                 minDist=max(2.0, rmin), param1=100, param2=votes, minRadius=min_r, maxRadius=max_r)
-        if found is not None:
-            candidates.extend(tuple(float(x) for x in c) for c in np.asarray(found).reshape(-1, 3)[:5])
-    for cx, cy, r in candidates:
-        if not rmin <= r <= rmax:
-            continue
-        support, coverage = circle_evidence(filled, outline_dist, (cx, cy, r), tol_px, unknown)
-        if support >= min_edge_support and coverage >= min_coverage:
-            return cx + a0, cy + b0, r
-    return None
+    candidates = ([lsq] if lsq is not None else []) + hough_candidates(filled, radius_px)
+    circle = first_supported(candidates, filled, outline_dist, radius_px, tol_px, min_edge_support, min_coverage,
+                             unknown)
+    return None if circle is None else (circle[0] + a0, circle[1] + b0, circle[2])
 
 
 def centred_on_circles(regions: Regions, circles: np.ndarray, camera: Camera) -> Regions:
@@ -814,11 +823,7 @@ def pixels_are_rectangle(shape: tuple[int, int], pix: np.ndarray, side_px: tuple
     vv, uu = np.divmod(pix, shape[1])
     mask = np.zeros((int(vv.max() - vv.min()) + 5, int(uu.max() - uu.min()) + 5), np.uint8)
     mask[vv - vv.min() + 2, uu - uu.min() + 2] = 255
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    filled = np.zeros_like(mask)
-    if contours:
-        cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
-    return is_filled_rectangle(filled, side_px, max_aspect, min_fill)
+    return is_filled_rectangle(hole_filled(mask), side_px, max_aspect, min_fill)
 
 
 def is_filled_rectangle(filled: np.ndarray, side_px: tuple[float, float], max_aspect: float,
