@@ -59,7 +59,6 @@ NORMAL_REACH_PX = 3
 """A capture normal mixes in points this many pixels away (5x5 smoothing, then 3x3 Sobel): the
 normal spread uses only region pixels at least this far inside the region's border."""
 _N_SAMPLES = 72  # points sampled on a circle to measure outline support
-_PARTIAL_OFFSET = 0.15  # a top whose pixel centroid is this many radii off its circle was seen in part
 _MIN_OBSERVED_ARC = 0.5  # with dropouts: share of the circumference that must be observed ...
 _MIN_VISIBLE_DISC = 0.35  # ... and of the disc that must be region
 
@@ -181,7 +180,6 @@ class AreaCircle(Stage):
         ``new_labels`` (in place) with label ``product_top``; returns the updated changed-ids
         list and next free id, and appends ``(label position, circle)`` to ``seen_extra``."""
         p = self.params
-        n = len(regions)
         # 1 unassigned, 2 support, 3 box or other surface, 4 product top, 5 noise
         ids = list(regions.ids) + [r for r in split_ids if r >= int(regions.ids.max()) + 1]
         # sized for every id: a region may have lost all its pixels to refinement or a split
@@ -210,7 +208,6 @@ class AreaCircle(Stage):
             seen_extra.append((len(labels) - 1, (u, v, r)))
             split_ids.append(next_id)
             next_id += 1
-        assert len(labels) >= n
         return split_ids, next_id
 
     def emitted_labels(self) -> frozenset[str]:
@@ -319,10 +316,6 @@ class AreaCircle(Stage):
             partial = np.concatenate([seen_in_part, np.zeros(len(labels) - n, dtype=bool)])
             partial[[k for k, _ in seen_extra]] = True
             partial = partial[idx]
-            if p.circle_dropouts:
-                uv = cam.project(refined.centroid)
-                off = np.hypot(uv[:, 0] - circles[idx, 0], uv[:, 1] - circles[idx, 1])
-                partial |= np.nan_to_num(off, nan=0.0) > _PARTIAL_OFFSET * np.nan_to_num(circles[idx, 2], nan=np.inf)
             refined = centred_on_circles(refined, np.where(partial[:, None], circles[idx], np.nan), cam)
         details = {"circle": circles[idx] if idx.size else np.zeros((0, 3)),
                    "area_m2": refined.area_m2,
