@@ -59,6 +59,7 @@ from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
+from plugins.pack_rows import row_gap_split
 
 _MAJOR_FAMILY = 0.2
 """A direction family needs this fraction of a component's edges (and 3) for its own median;
@@ -316,6 +317,14 @@ class SurfaceGraphGrouper(Stage):
         without a gap, which the centre spacing alone cannot tell apart."""
         lattice_min_support: int = Field(default=1, ge=1)
         """Packs that must show a lattice before it is used to split others (``lattice_prior``)."""
+        row_gap_split: bool = False
+        """Beyond the paper: cut a pack between two lattice rows whose crossing edges are all
+        longer than its other edges (packs side by side with a gap of a few millimetres, inside
+        the median cut's tolerance); see :mod:`plugins.pack_rows`."""
+        row_gap_min_m: float = Field(default=0.0015, ge=0.0, le=0.05)
+        """``row_gap_split``: smallest mean excess length of the edges across a row gap, metres."""
+        row_gap_z: float = Field(default=4.0, ge=0.0, le=100.0)
+        """``row_gap_split``: required excess in standard errors of the pack's own edge noise."""
 
     params: Params
 
@@ -366,7 +375,7 @@ class SurfaceGraphGrouper(Stage):
             fam = (direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, p.direction_tol_deg)
                    if p.median_by_direction else np.zeros(len(lp), dtype=np.int64))
             for comp in components(nodes, lp):
-                for split in self.split_component(comp, lp, ll, fam):
+                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, ll, plane_n):
                     kept[split.edges] = True
                     if len(split.nodes) < p.min_pack_products:
                         continue
@@ -465,6 +474,30 @@ class SurfaceGraphGrouper(Stage):
                 out.append(PackSplit(nodes, eidx[keep], med, tol))
             else:
                 todo.extend(parts)
+        return out
+
+    def split_rows(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
+                   lengths: np.ndarray, plane_n: np.ndarray) -> list[PackSplit]:
+        """Each pack cut at its row gaps (``row_gap_split``; unchanged when off)."""
+        p = self.params
+        if not p.row_gap_split:
+            return splits
+        out: list[PackSplit] = []
+        for split in splits:
+            if split.edges.size < 3:
+                out.append(split)
+                continue
+            local = np.full(len(centres), -1, dtype=np.int64)
+            local[split.nodes] = np.arange(len(split.nodes))
+            parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]],
+                                  lengths[split.edges], p.row_gap_min_m, p.row_gap_z)
+            if parts.max() == 0:
+                out.append(split)
+                continue
+            e_part = parts[local[pairs[split.edges]]]
+            for k in range(int(parts.max()) + 1):
+                keep = (e_part[:, 0] == k) & (e_part[:, 1] == k)
+                out.append(PackSplit(split.nodes[parts == k], split.edges[keep], split.median_m, split.tolerance_m))
         return out
 
     def split_by_lattice(self, groups: list[Group], medians: list[float], tolerances: list[float],

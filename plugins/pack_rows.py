@@ -1,0 +1,141 @@
+"""Row-gap split of a pack (beyond the seed paper): packs pressed together with a small gap.
+
+Two packs standing side by side with a gap of a few millimetres link into one component: each
+edge across the gap is only a few per cent longer than the pack's spacing, inside the median
+cut's tolerance. But the edges across the gap are longer *together*: the gap runs straight
+through the lattice, between two rows. This rule finds the lattice rows along each of the
+pack's two lattice axes and tests every boundary between consecutive rows: when the edges that
+cross it are longer than the pack's other edges of that direction by at least ``min_gap_m`` and
+by ``z`` standard errors of the difference (the noise measured on the pack's own edges), and
+almost all of them are longer than the others' median, the pack is cut there. Parts are tested
+again, so three packs in a row come apart. Nothing changes inside one pack with a regular
+lattice, whatever its spacing; packs pressed together with *no* gap (exactly aligned) are left
+to the lattice prior.
+
+Units: metres. Inputs are product-top centres of one pack (camera frame), its kept edges and
+its plane normal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_AXIS_TOL_DEG = 20.0
+"""Edges within this angle of a lattice axis are that axis's edges."""
+_ROW_BREAK = 0.5
+"""A new row starts where consecutive projections on an axis differ by this x spacing."""
+_MIN_CONSISTENT = 0.8
+"""Fraction of the crossing edges that must be longer than the other edges' median."""
+_MEDIAN_SE = 1.2533
+"""Standard error of a median relative to a mean's (sqrt(pi / 2)), for normal noise."""
+_MIN_SIGMA_M = 0.0005
+"""Floor of the per-edge noise estimate (centroid jitter), metres."""
+
+
+def plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors spanning the plane with unit ``normal``."""
+    n = np.asarray(normal, dtype=np.float64)
+    e1 = np.cross(n, [0.0, 1.0, 0.0] if abs(n[1]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+def lattice_angle(vectors_2d: np.ndarray) -> float:
+    """Direction (radians) of a square-ish lattice's first axis from its edge vectors (mod 90 deg)."""
+    ang = np.arctan2(vectors_2d[:, 1], vectors_2d[:, 0])
+    w = np.linalg.norm(vectors_2d, axis=1)
+    z = (w * np.exp(4j * ang)).sum()
+    return float(np.angle(z) / 4.0)
+
+
+def rows_along(t: np.ndarray, spacing: float) -> np.ndarray:
+    """Row index of every projection ``t`` (rows split where sorted values jump > half a spacing)."""
+    order = np.argsort(t, kind="stable")
+    jumps = np.diff(t[order]) > _ROW_BREAK * spacing
+    rows = np.empty(len(t), dtype=np.int64)
+    rows[order] = np.concatenate([[0], np.cumsum(jumps)])
+    return rows
+
+
+def best_row_cut(xy: np.ndarray, pairs: np.ndarray, lengths: np.ndarray, min_gap_m: float,
+                 z: float, min_part: int) -> np.ndarray | None:
+    """Bool side per node of the strongest row-gap cut of one pack, or None when no boundary
+    between lattice rows passes the test (see the module docstring).
+
+    Parameters
+    ----------
+    xy : (K, 2) centres in the pack plane, metres.
+    pairs : (E, 2) local node indices of the pack's edges.
+    lengths : (E,) their 3D lengths, metres.
+    min_gap_m : smallest mean excess length of the crossing edges, metres.
+    z : required excess in standard errors.
+    min_part : nodes each side needs.
+    """
+    if len(pairs) < 3 or len(xy) < 2 * min_part:
+        return None
+    vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
+    theta = lattice_angle(vec)
+    best: tuple[float, np.ndarray] | None = None
+    for th in (theta, theta + np.pi / 2):
+        u = np.array([np.cos(th), np.sin(th)])
+        cos = np.abs(vec @ u) / np.maximum(np.linalg.norm(vec, axis=1), 1e-12)
+        along = cos >= np.cos(np.radians(_AXIS_TOL_DEG))
+        if along.sum() < 3:
+            continue
+        spacing = float(np.median(lengths[along]))
+        rows = rows_along(xy @ u, spacing)
+        ra, rb = rows[pairs[:, 0]], rows[pairs[:, 1]]
+        lo = np.minimum(ra, rb)
+        axis_edges = along & (np.abs(ra - rb) == 1)
+        for r in range(int(rows.max())):
+            cross = axis_edges & (lo == r)
+            other = axis_edges & ~cross
+            n_c, n_o = int(cross.sum()), int(other.sum())
+            side = rows > r
+            if n_c < 2 or n_o < 2 or min(side.sum(), (~side).sum()) < min_part:
+                continue
+            ref = float(np.median(lengths[other]))
+            sigma = max(1.4826 * float(np.median(np.abs(lengths[other] - ref))), _MIN_SIGMA_M)
+            excess = float(np.median(lengths[cross])) - ref  # the median: one noisy edge is no gap
+            need = max(min_gap_m, z * _MEDIAN_SE * sigma * np.sqrt(1.0 / n_c + 1.0 / n_o))
+            consistent = float((lengths[cross] > ref).mean()) >= _MIN_CONSISTENT
+            if excess >= need and consistent and (best is None or excess / need > best[0]):
+                best = (excess / need, side)
+    return None if best is None else best[1]
+
+
+def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, lengths: np.ndarray,
+                  min_gap_m: float, z: float, min_part: int = 2) -> np.ndarray:
+    """Part index per node after cutting a pack at every row gap, recursively.
+
+    Parameters
+    ----------
+    centres : (K, 3) product-top centres, metres.
+    normal : (3,) unit pack plane normal.
+    pairs : (E, 2) local node indices (0..K-1) of the pack's kept edges.
+    lengths : (E,) edge lengths, metres.
+    min_gap_m, z, min_part : see :func:`best_row_cut`.
+
+    Returns
+    -------
+    (K,) int64 part labels 0..P-1 (all 0 when nothing is cut).
+    """
+    e1, e2 = plane_axes(normal)
+    c = centres - centres.mean(axis=0)
+    xy = np.stack([c @ e1, c @ e2], axis=1)
+    labels = np.zeros(len(centres), dtype=np.int64)
+    todo = [np.arange(len(centres))]
+    next_label = 1
+    while todo:
+        nodes = todo.pop()
+        local = np.full(len(centres), -1, dtype=np.int64)
+        local[nodes] = np.arange(len(nodes))
+        inside = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0) if len(pairs) else np.zeros(0, bool)
+        side = best_row_cut(xy[nodes], local[pairs[inside]], lengths[inside], min_gap_m, z, min_part)
+        if side is None:
+            continue
+        labels[nodes[side]] = next_label
+        next_label += 1
+        todo.extend([nodes[side], nodes[~side]])
+    _, labels = np.unique(labels, return_inverse=True)
+    return labels.astype(np.int64)

@@ -1,0 +1,97 @@
+"""Row-gap split (beyond the paper): packs side by side with a gap inside the median tolerance."""
+
+from __future__ import annotations
+
+import numpy as np
+import scene_builder as sb
+
+from framework.types import Regions
+from plugins.pack_rows import best_row_cut, lattice_angle, row_gap_split, rows_along
+from plugins.surface_graph import SurfaceGraphGrouper, link_pairs
+
+CAN_S = 0.066
+
+
+def grid(x0: float, rows: int, cols: int, s: float, y0: float = 0.0) -> np.ndarray:
+    """(rows*cols, 3) centres of a pack at 2.8 m, columns along x starting at x0."""
+    j, i = np.meshgrid(np.arange(cols), np.arange(rows))
+    return np.stack([x0 + j.ravel() * s, y0 + i.ravel() * s, np.full(rows * cols, 2.8)], axis=1)
+
+
+def lattice_edges(c: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
+    pairs, lengths = link_pairs(c, 1.2 * s)
+    return pairs, lengths
+
+
+def jitter(c: np.ndarray, sigma: float, seed: int) -> np.ndarray:
+    out = c.copy()
+    out[:, :2] += np.random.default_rng(seed).normal(0.0, sigma, (len(c), 2))
+    return out
+
+
+UP = np.array([0.0, 0.0, -1.0])
+
+
+def test_helpers():
+    assert rows_along(np.array([0.0, 0.07, 0.001, 0.14]), 0.07).tolist() == [0, 1, 0, 2]
+    v = np.array([[0.07, 0.0], [0.0, 0.07], [-0.07, 0.0]])
+    rot = np.radians(12.0)
+    r = np.array([[np.cos(rot), -np.sin(rot)], [np.sin(rot), np.cos(rot)]])
+    assert abs(np.degrees(lattice_angle(v @ r.T)) % 90 - 12.0) < 1e-6
+
+
+def test_two_packs_with_a_3mm_gap_are_cut_between_the_rows():
+    a = grid(0.0, 3, 4, CAN_S)
+    b = grid(4 * CAN_S + 0.003, 3, 4, CAN_S)  # +3 mm: 4.5 % of the spacing, inside a 5 % / 4 mm cut
+    c = jitter(np.concatenate([a, b]), 0.0004, seed=1)
+    pairs, lengths = lattice_edges(c, CAN_S)
+    parts = row_gap_split(c, UP, pairs, lengths, min_gap_m=0.0015, z=4.0)
+    assert sorted(np.bincount(parts).tolist()) == [12, 12]
+    assert len(set(parts[:12])) == 1 and len(set(parts[12:])) == 1 and parts[0] != parts[12]
+
+
+def test_three_packs_in_a_row_come_apart_and_a_rotated_lattice_too():
+    blocks = [grid(k * (3 * CAN_S + 0.0035), 2, 3, CAN_S) for k in range(3)]
+    c = np.concatenate(blocks)
+    th = np.radians(27.0)
+    rot = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+    c = jitter(c @ rot.T, 0.0003, seed=2)
+    pairs, lengths = lattice_edges(c, CAN_S)
+    parts = row_gap_split(c, UP, pairs, lengths, min_gap_m=0.0015, z=4.0)
+    assert [len(set(parts[k * 6:(k + 1) * 6])) for k in range(3)] == [1, 1, 1]
+    assert len(set(parts.tolist())) == 3
+
+
+def test_one_pack_with_noise_is_never_cut():
+    for seed in range(20):
+        c = jitter(grid(0.0, 4, 6, CAN_S), 0.0008, seed=seed)
+        pairs, lengths = lattice_edges(c, CAN_S)
+        assert row_gap_split(c, UP, pairs, lengths, min_gap_m=0.0015, z=4.0).max() == 0, seed
+
+
+def test_one_long_edge_or_a_gap_below_the_minimum_is_no_cut():
+    c = grid(0.0, 3, 6, CAN_S)
+    c[[3, 9], 0] += 0.004  # column 3 of rows 0 and 1 shifted: two long, two short edges
+    pairs, lengths = lattice_edges(c, CAN_S)
+    assert best_row_cut(c[:, :2], pairs, lengths, 0.0015, 4.0, 2) is None
+    near = np.concatenate([grid(0.0, 3, 3, CAN_S), grid(3 * CAN_S + 0.0025, 3, 3, CAN_S)])
+    pairs, lengths = lattice_edges(near, CAN_S)
+    assert best_row_cut(near[:, :2], pairs, lengths, 0.003, 4.0, 2) is None  # 2.5 mm < 3 mm
+    side = best_row_cut(near[:, :2], pairs, lengths, 0.0015, 4.0, 2)
+    assert side is not None and side.tolist() == [False] * 9 + [True] * 9
+
+
+def test_surface_graph_splits_rendered_packs_only_with_the_rule():
+    cam = sb.camera(480, 320, fx=500.0)
+    a = sb.pack(-2 * CAN_S - 0.0015, 0.0, 3, 4, CAN_S, 0.015, 0.30)
+    b = sb.pack(2 * CAN_S + 0.0015, 0.0, 3, 4, CAN_S, 0.015, 0.30)  # a 3 mm gap between the packs
+    scene = sb.Scene(discs=a + b)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    ids = tuple(int(r) for r in regions.ids)
+    params = {"tolerance_rel": 0.05, "neighbour_rule": "lattice", "median_by_direction": True}
+    plain = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params)).group(cap, regions, ids)
+    assert [len(g.region_ids) for g in plain.groups] == [24]  # the paper's failure
+    rows = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params, row_gap_split=True)).group(cap, regions, ids)
+    assert [g.region_ids for g in rows.groups] == [tuple(range(1, 13)), tuple(range(13, 25))]
+    assert len(rows.debug["edges_cut"]) == 3  # the three edges across the gap
