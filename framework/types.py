@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any, Literal
 
@@ -179,6 +179,18 @@ class Regions:
                       bbox=bbox.astype(np.int32), debug=dict(debug or {}))
         regions.__dict__["_pixel_order"] = (order, starts, ends)
         return regions
+
+    def with_stats(self, **stats: np.ndarray) -> Regions:
+        """A copy with some per-region stats replaced (e.g. ``centroid``); the labels and ids
+        are the same, so the pixel sort and id index carry over instead of being recomputed."""
+        unknown = set(stats) - {"pixel_count", "area_m2", "centroid", "normal", "bbox"}
+        if unknown:
+            raise ValueError(f"with_stats: not a per-region stat: {sorted(unknown)}")
+        out = replace(self, **stats)
+        for key in ("_pixel_order", "index_of"):
+            if key in self.__dict__:
+                out.__dict__[key] = self.__dict__[key]
+        return out
 
     def __len__(self) -> int:
         return int(self.ids.size)

@@ -793,7 +793,7 @@ def centred_on_circles(regions: Regions, circles: np.ndarray, camera: Camera) ->
     centroid = regions.centroid.copy()
     rows = np.nonzero(has)[0][ok]
     centroid[rows] = moved[ok]
-    return dataclasses.replace(regions, centroid=centroid)
+    return regions.with_stats(centroid=centroid)
 
 
 def is_rectangular(regions: Regions, rid: int, side_px: tuple[float, float], max_aspect: float,

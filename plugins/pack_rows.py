@@ -1,4 +1,5 @@
-"""Row-gap split of a pack (beyond the seed paper): packs pressed together with a small gap.
+"""Row-gap split of a pack (beyond the seed paper): packs side by side with a small gap or
+misaligned.
 
 Two packs standing side by side with a gap of a few millimetres link into one component: each
 edge across the gap is only a few per cent longer than the pack's spacing, inside the median
@@ -7,7 +8,10 @@ through the lattice, between two rows. This rule finds the lattice rows along ea
 pack's two lattice axes and tests every boundary between consecutive rows: when the edges that
 cross it are longer than the pack's other edges of that direction by at least ``min_gap_m`` and
 by ``z`` standard errors of the difference (the noise measured on the pack's own edges), and
-almost all of them are longer than the others' median, the pack is cut there. Parts are tested
+almost all of them are longer than the others' median, the pack is cut there. The same test on
+the sideways component of the crossing edges finds two packs shifted along the boundary (the
+paper's "misalignment": a 10 mm shift lengthens a 66 mm edge by only 0.8 mm, which no length
+test sees, but it turns every crossing edge by the same 10 mm). Parts are tested
 again, so three packs in a row come apart. Nothing changes inside one pack with a regular
 lattice, whatever its spacing; packs pressed together with *no* gap (exactly aligned) are left
 to the lattice prior.
@@ -57,8 +61,21 @@ def rows_along(t: np.ndarray, spacing: float) -> np.ndarray:
     return rows
 
 
-def best_row_cut(xy: np.ndarray, pairs: np.ndarray, lengths: np.ndarray, min_gap_m: float,
-                 z: float, min_part: int) -> np.ndarray | None:
+def _excess(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float
+            ) -> tuple[float, float]:
+    """(median excess of ``values[cross]`` over ``values[other]``, the excess it needs): at least
+    ``minimum`` and ``z`` standard errors of the difference of the two medians."""
+    ref = float(np.median(values[other]))
+    sigma = max(1.4826 * float(np.median(np.abs(values[other] - ref))), _MIN_SIGMA_M)
+    excess = float(np.median(values[cross])) - ref  # the median: one noisy edge is no gap
+    if float((np.sign(values[cross] - ref) == np.sign(excess)).mean()) < _MIN_CONSISTENT:
+        excess = 0.0  # not all (nearly) the crossing edges agree
+    n_c, n_o = int(cross.sum()), int(other.sum())
+    return excess, max(minimum, z * _MEDIAN_SE * sigma * np.sqrt(1.0 / n_c + 1.0 / n_o))
+
+
+def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, min_part: int,
+                 min_shift_m: float | None = None) -> np.ndarray | None:
     """Bool side per node of the strongest row-gap cut of one pack, or None when no boundary
     between lattice rows passes the test (see the module docstring).
 
@@ -66,46 +83,48 @@ def best_row_cut(xy: np.ndarray, pairs: np.ndarray, lengths: np.ndarray, min_gap
     ----------
     xy : (K, 2) centres in the pack plane, metres.
     pairs : (E, 2) local node indices of the pack's edges.
-    lengths : (E,) their 3D lengths, metres.
-    min_gap_m : smallest mean excess length of the crossing edges, metres.
+    min_gap_m : smallest median excess length of the crossing edges along the axis, metres.
     z : required excess in standard errors.
     min_part : nodes each side needs.
+    min_shift_m : smallest median sideways shift of the crossing edges (packs misaligned by
+        that much); None: ``min_gap_m``.
     """
     if len(pairs) < 3 or len(xy) < 2 * min_part:
         return None
+    shift_min = min_gap_m if min_shift_m is None else min_shift_m
     vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
     theta = lattice_angle(vec)
     best: tuple[float, np.ndarray] | None = None
     for th in (theta, theta + np.pi / 2):
         u = np.array([np.cos(th), np.sin(th)])
-        cos = np.abs(vec @ u) / np.maximum(np.linalg.norm(vec, axis=1), 1e-12)
+        a = vec @ u
+        b = vec @ np.array([-u[1], u[0]])
+        cos = np.abs(a) / np.maximum(np.linalg.norm(vec, axis=1), 1e-12)
         along = cos >= np.cos(np.radians(_AXIS_TOL_DEG))
         if along.sum() < 3:
             continue
-        spacing = float(np.median(lengths[along]))
-        rows = rows_along(xy @ u, spacing)
+        flip = np.where(a < 0, -1.0, 1.0)  # every edge oriented along +u
+        a, b = a * flip, b * flip
+        rows = rows_along(xy @ u, float(np.median(a[along])))
         ra, rb = rows[pairs[:, 0]], rows[pairs[:, 1]]
         lo = np.minimum(ra, rb)
         axis_edges = along & (np.abs(ra - rb) == 1)
         for r in range(int(rows.max())):
             cross = axis_edges & (lo == r)
             other = axis_edges & ~cross
-            n_c, n_o = int(cross.sum()), int(other.sum())
             side = rows > r
-            if n_c < 2 or n_o < 2 or min(side.sum(), (~side).sum()) < min_part:
+            if cross.sum() < 2 or other.sum() < 2 or min(side.sum(), (~side).sum()) < min_part:
                 continue
-            ref = float(np.median(lengths[other]))
-            sigma = max(1.4826 * float(np.median(np.abs(lengths[other] - ref))), _MIN_SIGMA_M)
-            excess = float(np.median(lengths[cross])) - ref  # the median: one noisy edge is no gap
-            need = max(min_gap_m, z * _MEDIAN_SE * sigma * np.sqrt(1.0 / n_c + 1.0 / n_o))
-            consistent = float((lengths[cross] > ref).mean()) >= _MIN_CONSISTENT
-            if excess >= need and consistent and (best is None or excess / need > best[0]):
-                best = (excess / need, side)
+            gap, need_gap = _excess(a, cross, other, z, min_gap_m)  # packs apart along u
+            shift, need_shift = _excess(b, cross, other, z, shift_min)  # ... or shifted sideways
+            score = max(gap / need_gap, abs(shift) / need_shift)
+            if score >= 1.0 and (best is None or score > best[0]):
+                best = (score, side)
     return None if best is None else best[1]
 
 
-def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, lengths: np.ndarray,
-                  min_gap_m: float, z: float, min_part: int = 2) -> np.ndarray:
+def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float,
+                  min_part: int = 2, min_shift_m: float | None = None) -> np.ndarray:
     """Part index per node after cutting a pack at every row gap, recursively.
 
     Parameters
@@ -113,8 +132,7 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, le
     centres : (K, 3) product-top centres, metres.
     normal : (3,) unit pack plane normal.
     pairs : (E, 2) local node indices (0..K-1) of the pack's kept edges.
-    lengths : (E,) edge lengths, metres.
-    min_gap_m, z, min_part : see :func:`best_row_cut`.
+    min_gap_m, z, min_part, min_shift_m : see :func:`best_row_cut`.
 
     Returns
     -------
@@ -131,7 +149,7 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, le
         local = np.full(len(centres), -1, dtype=np.int64)
         local[nodes] = np.arange(len(nodes))
         inside = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0) if len(pairs) else np.zeros(0, bool)
-        side = best_row_cut(xy[nodes], local[pairs[inside]], lengths[inside], min_gap_m, z, min_part)
+        side = best_row_cut(xy[nodes], local[pairs[inside]], min_gap_m, z, min_part, min_shift_m)
         if side is None:
             continue
         labels[nodes[side]] = next_label

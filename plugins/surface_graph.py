@@ -319,10 +319,15 @@ class SurfaceGraphGrouper(Stage):
         """Packs that must show a lattice before it is used to split others (``lattice_prior``)."""
         row_gap_split: bool = False
         """Beyond the paper: cut a pack between two lattice rows whose crossing edges are all
-        longer than its other edges (packs side by side with a gap of a few millimetres, inside
-        the median cut's tolerance); see :mod:`plugins.pack_rows`."""
-        row_gap_min_m: float = Field(default=0.0015, ge=0.0, le=0.05)
-        """``row_gap_split``: smallest mean excess length of the edges across a row gap, metres."""
+        longer than its other edges, or all shifted sideways (packs side by side with a gap of a
+        few millimetres or misaligned, both inside the median cut's tolerance); see
+        :mod:`plugins.pack_rows`."""
+        row_gap_min_m: float = Field(default=0.003, ge=0.0, le=0.05)
+        """``row_gap_split``: smallest median excess length of the edges across a row gap, metres."""
+        row_shift_min_m: float = Field(default=0.005, ge=0.0, le=0.05)
+        """``row_gap_split``: smallest median sideways shift of the edges across a row boundary
+        (two packs misaligned by that much), metres; above the ~4 mm by which the centres of one
+        column of shiny lids can be biased together."""
         row_gap_z: float = Field(default=4.0, ge=0.0, le=100.0)
         """``row_gap_split``: required excess in standard errors of the pack's own edge noise."""
 
@@ -489,8 +494,8 @@ class SurfaceGraphGrouper(Stage):
                 continue
             local = np.full(len(centres), -1, dtype=np.int64)
             local[split.nodes] = np.arange(len(split.nodes))
-            parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]],
-                                  lengths[split.edges], p.row_gap_min_m, p.row_gap_z)
+            parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], p.row_gap_min_m,
+                                  p.row_gap_z, min_shift_m=p.row_shift_min_m)
             if parts.max() == 0:
                 out.append(split)
                 continue

@@ -18,9 +18,8 @@ def grid(x0: float, rows: int, cols: int, s: float, y0: float = 0.0) -> np.ndarr
     return np.stack([x0 + j.ravel() * s, y0 + i.ravel() * s, np.full(rows * cols, 2.8)], axis=1)
 
 
-def lattice_edges(c: np.ndarray, s: float) -> tuple[np.ndarray, np.ndarray]:
-    pairs, lengths = link_pairs(c, 1.2 * s)
-    return pairs, lengths
+def lattice_edges(c: np.ndarray, s: float) -> np.ndarray:
+    return link_pairs(c, 1.2 * s)[0]
 
 
 def jitter(c: np.ndarray, sigma: float, seed: int) -> np.ndarray:
@@ -44,8 +43,8 @@ def test_two_packs_with_a_3mm_gap_are_cut_between_the_rows():
     a = grid(0.0, 3, 4, CAN_S)
     b = grid(4 * CAN_S + 0.003, 3, 4, CAN_S)  # +3 mm: 4.5 % of the spacing, inside a 5 % / 4 mm cut
     c = jitter(np.concatenate([a, b]), 0.0004, seed=1)
-    pairs, lengths = lattice_edges(c, CAN_S)
-    parts = row_gap_split(c, UP, pairs, lengths, min_gap_m=0.0015, z=4.0)
+    pairs = lattice_edges(c, CAN_S)
+    parts = row_gap_split(c, UP, pairs, min_gap_m=0.0015, z=4.0)
     assert sorted(np.bincount(parts).tolist()) == [12, 12]
     assert len(set(parts[:12])) == 1 and len(set(parts[12:])) == 1 and parts[0] != parts[12]
 
@@ -56,8 +55,8 @@ def test_three_packs_in_a_row_come_apart_and_a_rotated_lattice_too():
     th = np.radians(27.0)
     rot = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
     c = jitter(c @ rot.T, 0.0003, seed=2)
-    pairs, lengths = lattice_edges(c, CAN_S)
-    parts = row_gap_split(c, UP, pairs, lengths, min_gap_m=0.0015, z=4.0)
+    pairs = lattice_edges(c, CAN_S)
+    parts = row_gap_split(c, UP, pairs, min_gap_m=0.0015, z=4.0)
     assert [len(set(parts[k * 6:(k + 1) * 6])) for k in range(3)] == [1, 1, 1]
     assert len(set(parts.tolist())) == 3
 
@@ -65,26 +64,38 @@ def test_three_packs_in_a_row_come_apart_and_a_rotated_lattice_too():
 def test_one_pack_with_noise_is_never_cut():
     for seed in range(20):
         c = jitter(grid(0.0, 4, 6, CAN_S), 0.0008, seed=seed)
-        pairs, lengths = lattice_edges(c, CAN_S)
-        assert row_gap_split(c, UP, pairs, lengths, min_gap_m=0.0015, z=4.0).max() == 0, seed
+        pairs = lattice_edges(c, CAN_S)
+        assert row_gap_split(c, UP, pairs, min_gap_m=0.0015, z=4.0).max() == 0, seed
 
 
 def test_one_long_edge_or_a_gap_below_the_minimum_is_no_cut():
     c = grid(0.0, 3, 6, CAN_S)
-    c[[3, 9], 0] += 0.004  # column 3 of rows 0 and 1 shifted: two long, two short edges
-    pairs, lengths = lattice_edges(c, CAN_S)
-    assert best_row_cut(c[:, :2], pairs, lengths, 0.0015, 4.0, 2) is None
+    c[[3, 9], 0] += 0.004  # column 3 of rows 0 and 1 moved: two long, two short edges
+    pairs = lattice_edges(c, CAN_S)
+    assert best_row_cut(c[:, :2], pairs, 0.0015, 4.0, 2) is None
     near = np.concatenate([grid(0.0, 3, 3, CAN_S), grid(3 * CAN_S + 0.0025, 3, 3, CAN_S)])
-    pairs, lengths = lattice_edges(near, CAN_S)
-    assert best_row_cut(near[:, :2], pairs, lengths, 0.003, 4.0, 2) is None  # 2.5 mm < 3 mm
-    side = best_row_cut(near[:, :2], pairs, lengths, 0.0015, 4.0, 2)
+    pairs = lattice_edges(near, CAN_S)
+    assert best_row_cut(near[:, :2], pairs, 0.003, 4.0, 2) is None  # 2.5 mm < 3 mm
+    side = best_row_cut(near[:, :2], pairs, 0.0015, 4.0, 2)
+    assert side is not None and side.tolist() == [False] * 9 + [True] * 9
+
+
+def test_two_packs_misaligned_by_10mm_are_cut_by_the_sideways_shift():
+    a = grid(0.0, 3, 3, CAN_S)
+    b = grid(3 * CAN_S, 3, 3, CAN_S, y0=0.010)  # no gap, shifted 10 mm along the boundary
+    c = jitter(np.concatenate([a, b]), 0.0004, seed=3)
+    pairs = lattice_edges(c, CAN_S)
+    lengths = np.linalg.norm(c[pairs[:, 1]] - c[pairs[:, 0]], axis=1)
+    assert lengths.max() - CAN_S < 0.004  # every edge passes the median cut's 4 mm floor
+    assert best_row_cut(c[:, :2], pairs, 0.003, 4.0, 2, min_shift_m=0.012) is None
+    side = best_row_cut(c[:, :2], pairs, 0.003, 4.0, 2, min_shift_m=0.005)
     assert side is not None and side.tolist() == [False] * 9 + [True] * 9
 
 
 def test_surface_graph_splits_rendered_packs_only_with_the_rule():
     cam = sb.camera(480, 320, fx=500.0)
-    a = sb.pack(-2 * CAN_S - 0.0015, 0.0, 3, 4, CAN_S, 0.015, 0.30)
-    b = sb.pack(2 * CAN_S + 0.0015, 0.0, 3, 4, CAN_S, 0.015, 0.30)  # a 3 mm gap between the packs
+    a = sb.pack(-2 * CAN_S - 0.00175, 0.0, 3, 4, CAN_S, 0.015, 0.30)
+    b = sb.pack(2 * CAN_S + 0.00175, 0.0, 3, 4, CAN_S, 0.015, 0.30)  # a 3.5 mm gap: < the 4 mm floor
     scene = sb.Scene(discs=a + b)
     cap = sb.render(scene, cam)
     regions = Regions.from_labels(sb.label_image(scene, cam), cap)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scene_builder as sb
 
-from framework.types import Regions, _sort_by_label
+from framework.types import Camera, Capture, Regions, _sort_by_label
 
 
 def _scene():
@@ -83,3 +83,18 @@ def test_sort_by_label_equals_a_stable_argsort():
     for flat in cases:
         for got, want in zip(_sort_by_label(flat), _stable_argsort_by_label(flat), strict=True):
             assert np.array_equal(got, want) and got.dtype == want.dtype
+
+
+def test_with_stats_keeps_the_pixel_sort_and_refuses_other_fields():
+    cam = Camera(width=4, height=3, fx=10.0, fy=10.0, cx=1.5, cy=1.0)
+    pts = np.dstack([*np.meshgrid(np.arange(4.0), np.arange(3.0)), np.full((3, 4), 2.0)]).astype(np.float32)
+    cap = Capture(intensity=np.zeros((3, 4), np.float32), points=pts, camera=cam)
+    lab = np.array([[1, 1, 2, 2], [1, 1, 2, 2], [0, 0, 2, 2]])
+    regions = Regions.from_labels(lab, cap)
+    moved = regions.with_stats(centroid=regions.centroid + 1.0)
+    assert moved.__dict__["_pixel_order"] is regions.__dict__["_pixel_order"]
+    np.testing.assert_array_equal(moved.pixels(2), regions.pixels(2))
+    np.testing.assert_allclose(moved.centroid, regions.centroid + 1.0)
+    np.testing.assert_array_equal(moved.area_m2, regions.area_m2)
+    with pytest.raises(ValueError, match="labels"):
+        regions.with_stats(labels=lab)
