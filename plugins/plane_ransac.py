@@ -11,9 +11,11 @@ Steps:
    ``o3d.utility.random.seed(seed)`` before each call, all iterations run so the result is
    reproducible) on an evenly strided subsample of at most ``ransac_max_points``, two
    least-squares refits on a larger subsample, then inliers over all points.
-2. **Box** (no ``spacing_m`` in the group's info): the inlier pixels as an image mask, opened
-   by a ``border_trim_m`` square (thin spurs of flying pixels go), and only its large
-   8-connected parts kept (stray coplanar pixels go; a face split by dropouts stays whole).
+2. **Box** (no ``spacing_m`` in the group's info): the inlier pixels as an image mask (with
+   ``bridge_dropouts``, unmeasured pixels next to inliers join it, so a dark, speckled face
+   stays solid), opened by a ``border_trim_m`` square (thin spurs of flying pixels go), and
+   only its large 8-connected parts kept (stray coplanar pixels go; a face split by dropouts
+   stays whole); of those, the measured inliers give the rectangle.
    Their outer contours are projected into the plane and ``cv2.minAreaRect`` gives centre,
    axes and size; a side along the pixel grid is
    pushed out by ``edge_expand_px`` pixels, because its contour pixel centres lie on average
@@ -280,6 +282,10 @@ class PlaneRansac(Stage):
         keep_part_fraction: float = Field(default=0.25, gt=0.0, le=1.0)
         """Box: besides the largest inlier part, parts at least this fraction of its size are kept
         (a face split by a line of dropouts); smaller ones are strays."""
+        bridge_dropouts: bool = True
+        """Box: unmeasured pixels next to inliers count as the face for the border trimming and
+        the part sizes (a dark, speckled face is not eaten to its solid patches); the rectangle
+        still comes from measured inliers only."""
         edge_expand_px: float = Field(default=0.5, ge=0.0, le=5.0)
         """Box: a rectangle side along the pixel grid is pushed out by this many pixel footprints."""
         min_side_m: float = Field(default=0.01, gt=0.0)
@@ -338,13 +344,28 @@ class PlaneRansac(Stage):
         v, u = np.divmod(idx[inl], w)
         pad = trim + 1
         u0, v0 = int(u.min()) - pad, int(v.min()) - pad
-        mask = np.zeros((int(v.max()) - v0 + 1 + pad, int(u.max()) - u0 + 1 + pad), dtype=np.uint8)
+        shape = (int(v.max()) - v0 + 1 + pad, int(u.max()) - u0 + 1 + pad)
+        mask = np.zeros(shape, dtype=np.uint8)
         mask[v - v0, u - u0] = 1
-        part = main_parts(mask, trim, p.keep_part_fraction)
+        dense = mask
+        if p.bridge_dropouts:
+            # a dark or shiny face loses scattered pixels: they belong to it, or the opening below
+            # would eat a speckled face down to its few solid patches
+            h_img = capture.shape[0]
+            ys, xs = slice(max(v0, 0), min(v0 + shape[0], h_img)), slice(max(u0, 0), min(u0 + shape[1], w))
+            invalid = np.ones(shape, dtype=bool)
+            invalid[ys.start - v0:ys.stop - v0, xs.start - u0:xs.stop - u0] = ~capture.valid[ys, xs]
+            near = cv2.dilate(mask, np.ones((3, 3), np.uint8)) > 0
+            dense = (mask > 0) | (invalid & near)
+            dense[:pad] = dense[-pad:] = False
+            dense[:, :pad] = dense[:, -pad:] = False
+            dense = dense.astype(np.uint8)
+        part = main_parts(dense, trim, p.keep_part_fraction)
         kept = int(part.sum())
-        if kept < p.min_points:
-            return PoseFailure(f"too few points after border trimming: {kept} < min_points {p.min_points}",
-                               region_ids=ids)
+        part &= mask > 0  # measured inliers only: their points give the rectangle
+        if int(part.sum()) < p.min_points:
+            return PoseFailure(f"too few points after border trimming: {int(part.sum())} < min_points "
+                               f"{p.min_points}", region_ids=ids)
         contours, _ = cv2.findContours(part.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         cont = np.concatenate([c.reshape(-1, 2) for c in contours])
         flat = capture.points.reshape(-1, 3)
@@ -357,7 +378,7 @@ class PlaneRansac(Stage):
                                region_ids=ids)
         kept_area = float(kept * plane_pixel_area_m2(origin[None, :], normal, cam.fx, cam.fy)[0])
         fill = min(1.0, kept_area / (sx * sy))
-        score = float(np.clip(kept / idx.size, 0.0, 1.0) * fill)
+        score = float(np.clip(int(part.sum()) / idx.size, 0.0, 1.0) * fill)
         pose = pose_from_rect(normal, origin, e1, e2, centre, axis)
         return Item(kind="box", pose=pose, size=(sx, sy), score=score, region_ids=ids)
 

@@ -142,8 +142,29 @@ def test_face_split_by_a_dropout_line_stays_whole():
     regions = Regions.from_labels(labels, cap)
     gt = sb.box_gt("b", box, scene.camera_height_m)
     assert_pose(PlaneRansac().estimate(cap, regions, Group((1,))), gt.pose, gt.size, size_m=0.002)
-    only_largest = PlaneRansac(PlaneRansac.Params(keep_part_fraction=1.0)).estimate(cap, regions, Group((1,)))
+    strict = PlaneRansac.Params(keep_part_fraction=1.0, bridge_dropouts=False)
+    only_largest = PlaneRansac(strict).estimate(cap, regions, Group((1,)))
     assert only_largest.size[0] < 0.36
+    bridged = PlaneRansac(PlaneRansac.Params(keep_part_fraction=1.0)).estimate(cap, regions, Group((1,)))
+    assert_pose(bridged, gt.pose, gt.size, size_m=0.002)  # the 2-pixel line is bridged
+
+
+def test_speckled_dark_face_keeps_its_size():
+    """A dark carton loses 55 % of its pixels at random: without bridging the dropouts, the
+    border trimming eats the face down to a few solid patches."""
+    box = sb.BoxTop(0.0, 0.0, 0.36, 0.26, 0.40, yaw_deg=8.0)
+    scene = sb.Scene(boxes=[box])
+    cap = sb.render(scene, CAM)
+    labels = sb.label_image(scene, CAM)
+    pts = cap.points.copy()
+    pts[np.random.default_rng(4).random(labels.shape) < 0.55] = np.nan
+    cap = with_points(cap, pts)
+    labels = np.where(np.isfinite(pts[..., 2]), labels, 0)
+    regions = Regions.from_labels(labels, cap)
+    gt = sb.box_gt("b", box, scene.camera_height_m)
+    assert_pose(PlaneRansac().estimate(cap, regions, Group((1,))), gt.pose, gt.size, size_m=0.006)
+    eaten = PlaneRansac(PlaneRansac.Params(bridge_dropouts=False)).estimate(cap, regions, Group((1,)))
+    assert not isinstance(eaten, Item) or eaten.size[0] < 0.3
 
 
 def test_pack_rectangle_from_product_centres():
