@@ -11,6 +11,7 @@ from typing import Any, Literal
 import numpy as np
 
 from framework import geometry
+from framework.parallel import background
 
 ItemKind = Literal["box", "shrink_wrap"]
 ITEM_KINDS: tuple[str, ...] = ("box", "shrink_wrap")
@@ -318,6 +319,10 @@ def _bboxes(order: np.ndarray, starts: np.ndarray, ends: np.ndarray, w: int) -> 
                      np.maximum.reduceat(uu, starts), order[ends - 1] // w], 1)
 
 
+_BACKGROUND_MIN_PIXELS = 200_000
+"""Region stats over more pixels than this sum the normals on the helper thread."""
+
+
 def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray,
                   count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centroid, mean normal and tilt-corrected metric area per region.
@@ -329,10 +334,16 @@ def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray,
     def sums(values: np.ndarray) -> np.ndarray:
         return np.add.reduceat(np.take(values, idx, axis=0), starts, axis=0, dtype=np.float64)
 
+    normals = capture.normals.reshape(-1, 3)
+
+    def normal_sums() -> np.ndarray:
+        nrm = np.take(normals, idx, axis=0)
+        np.copyto(nrm, np.float32(0), where=np.isnan(nrm))
+        return np.add.reduceat(nrm, starts, axis=0, dtype=np.float64)
+
+    pending = background(normal_sums) if idx.size > _BACKGROUND_MIN_PIXELS else None
     cen = sums(capture.points.reshape(-1, 3)) / count[:, None]
-    nrm = np.take(capture.normals.reshape(-1, 3), idx, axis=0)
-    np.copyto(nrm, np.float32(0), where=np.isnan(nrm))
-    nsum = np.add.reduceat(nrm, starts, axis=0, dtype=np.float64)
+    nsum = pending.result() if pending is not None else normal_sums()
     with np.errstate(invalid="ignore", divide="ignore"):
         normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
     area = sums(capture.pixel_area_m2.reshape(-1)) * geometry.tilt_factor(normal, cen)

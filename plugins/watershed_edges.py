@@ -43,6 +43,7 @@ from pydantic import Field
 
 from framework import geometry
 from framework.hookspecs import hookimpl
+from framework.parallel import background
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
 
@@ -127,22 +128,29 @@ class WatershedEdges(Stage):
         limit_px = 2 * max(capture.shape) + 1  # a wider box window sees no more pixels
         smooth_px = odd_at_least_1(metres_to_px(p.smooth_m, fp, limit_px))
         window_px = max(3, odd_at_least_1(metres_to_px(p.curvature_window_m, fp, limit_px)))
-        l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
-        l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
-        dev = surface_deviation(capture.points, valid, capture.normals, smooth_px, window_px,
-                                capture.filled_planes)
+        planes = capture.filled_planes
+
+        def image_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            # luminance, depth steps and bridgeable dropouts need no normals: they run on the
+            # second core while the normals and the curvature are computed (same results)
+            l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
+            l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
+            step = depth_steps(capture.points[..., 2], valid, p.depth_step_m, p.step_noise_k, planes[2])
+            holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px))
+            if p.bridge_min_valid_frac < 1.0:
+                holes |= dense_dropouts(capture.points[..., 2], valid,
+                                        odd_at_least_1(metres_to_px(p.bridge_window_m, fp, limit_px)),
+                                        p.bridge_min_valid_frac, p.depth_step_m)
+            return l, step, holes
+
+        side = background(image_maps)
+        dev = surface_deviation(capture.points, valid, capture.normals, smooth_px, window_px, planes)
         scale = max(p.crease_depth_m, p.crease_noise_k * robust_sigma(dev, valid))
         c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
-        step = depth_steps(capture.points[..., 2], valid, p.depth_step_m, p.step_noise_k,
-                           capture.filled_planes[2])
+        l, step, holes = side.result()
         v = edge_value(l, c, p.alpha)
         v[step] = 1.0
         c[step] = 1.0
-        holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px))
-        if p.bridge_min_valid_frac < 1.0:
-            holes |= dense_dropouts(capture.points[..., 2], valid,
-                                    odd_at_least_1(metres_to_px(p.bridge_window_m, fp, limit_px)),
-                                    p.bridge_min_valid_frac, p.depth_step_m)
         if holes.any():
             # a bridged hole takes the strongest edge value next to it: holes inside a face become
             # interior, a hole on a boundary stays on it
