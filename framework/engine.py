@@ -14,6 +14,7 @@ import pluggy
 from framework.config import LoadedConfig, load_config
 from framework.errors import StageError
 from framework.graph import RoutingGraph, build_graph
+from framework.memory import retain_freed_memory
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.registry import StageRegistry
 from framework.types import Capture, Classification, Group, Grouping, Item, PoseFailure, Regions, Result
@@ -40,6 +41,7 @@ class Engine:
         self.registry = registry if registry is not None else build_registry(self.pm)
         self.loaded = loaded
         self.graph: RoutingGraph = build_graph(loaded, self.registry)
+        retain_freed_memory()  # captures reuse warm buffers (see framework.memory)
 
     @classmethod
     def from_file(cls, path: str | Path, pm: pluggy.PluginManager | None = None) -> Engine:
