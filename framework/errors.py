@@ -34,6 +34,9 @@ class CaptureError(DepalError):
         where = f"{self.path}: {field}: " if field else f"{self.path}: "
         super().__init__(where + self.detail)
 
+    def __reduce__(self) -> tuple:  # picklable (multiprocessing hands errors back to the parent)
+        return type(self), (self.path, self.detail, self.field)
+
 
 class ConfigError(DepalError):
     """A config file is invalid; the message gives the file and the dotted path."""
@@ -48,6 +51,9 @@ class ConfigError(DepalError):
         if location:
             prefix += f"{location}: "
         super().__init__(prefix + self.detail)
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.detail, self.path, self.location)
 
 
 class PluginError(DepalError):
@@ -72,6 +78,9 @@ class StageError(DepalError):
         self.detail = one_line(message)
         super().__init__(f"scene {scene}: stage {stage} (plugin {plugin!r}) failed: {self.detail}")
 
+    def __reduce__(self) -> tuple:
+        return type(self), (self.stage, self.plugin, self.scene, self.detail)
+
 
 class OutputExistsError(DepalError):
     """An output file exists and --overwrite was not given."""
@@ -79,3 +88,6 @@ class OutputExistsError(DepalError):
     def __init__(self, path: str | Path) -> None:
         self.path = str(path)
         super().__init__(f"{self.path}: exists; pass --overwrite to replace it")
+
+    def __reduce__(self) -> tuple:
+        return type(self), (self.path,)

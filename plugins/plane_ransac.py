@@ -394,7 +394,8 @@ class PlaneRansac(Stage):
         if sy < p.min_side_m:
             return PoseFailure(f"degenerate rectangle: {sx:.3f} x {sy:.3f} m (min_side_m {p.min_side_m})",
                                region_ids=ids)
-        fill = min(1.0, len(ids) * spacing * spacing / (sx * sy))
+        products = len(np.unique(np.asarray(centres), axis=0))  # pieces of one top share its centre
+        fill = min(1.0, products * spacing * spacing / (sx * sy))
         pose = pose_from_rect(normal, origin, e1, e2, centre, axis)
         return Item(kind="shrink_wrap", pose=pose, size=(sx, sy), score=float(ratio * fill), region_ids=ids)
 

@@ -35,11 +35,19 @@ Steps, per call:
    component (rectangular products) is cut around its own median.
 5. **Packs.** The remaining components with at least ``min_pack_products`` tops.
 
+Beyond the paper (each a param, see ``depal plugins``): ``fragment_max_rel`` merges, per layer,
+tops much closer than the spacing into one product (pieces of a speckled lid), before step 3;
+``row_gap_split`` cuts a pack between lattice rows whose crossing edges are all longer or all
+shifted sideways (:mod:`plugins.pack_rows`), after step 4; ``lattice_prior`` splits a pack
+whose lattice is a whole multiple of the lattice other packs show, last.
+
 Each :class:`Group` carries ``info``: ``spacing_m`` (median centre spacing of its kept edges;
 for a pack without edges, the median spacing of its layer, else the top's equivalent
 diameter from its pixel footprint), ``spacing_source`` (``edges`` | ``layer`` | ``top_diameter``), ``centres_m``
-(K, 3) node centres in ``region_ids`` order, ``plane_normal`` (3,) of its layer (towards the
-camera). ``Grouping.debug`` holds ``nodes`` (N, 3) and ``node_ids`` (N,) of every input top,
+(K, 3) node centres in ``region_ids`` order, ``product_index`` (K,) the product each region
+is part of (0..P-1; several regions share one with ``fragment_max_rel``), ``plane_normal``
+(3,) of its layer (towards the camera). ``Grouping.debug`` holds ``nodes`` (N, 3) and
+``node_ids`` (N,) of every input top,
 ``nodes_dropped`` (region ids set aside as off-plane), ``edges_kept`` / ``edges_cut`` /
 ``edges_pruned`` ((E, 2) region-id pairs: final pack edges, edges cut by the median rule,
 link edges that were never candidates), and ``median_m`` / ``tolerance_m`` ((G,) per group,
@@ -317,6 +325,11 @@ class SurfaceGraphGrouper(Stage):
         without a gap, which the centre spacing alone cannot tell apart."""
         lattice_min_support: int = Field(default=1, ge=1)
         """Packs that must show a lattice before it is used to split others (``lattice_prior``)."""
+        fragment_max_rel: float = Field(default=0.0, ge=0.0, lt=1.0)
+        """Beyond the paper, 0 = off: tops of one layer closer than this fraction of the layer's
+        median nearest-neighbour spacing are pieces of one product top (a speckled lid segmented
+        in parts; two products cannot overlap): they become one node at their area-weighted
+        centre, and the pack keeps all their regions."""
         row_gap_split: bool = False
         """Beyond the paper: cut a pack between two lattice rows whose crossing edges are all
         longer than its other edges, or all shifted sideways (packs side by side with a gap of a
@@ -356,6 +369,13 @@ class SurfaceGraphGrouper(Stage):
             layers.extend(found)
             dropped.append(rest)
 
+        members: dict[int, np.ndarray] = {}
+        if p.fragment_max_rel > 0:
+            layers = [(self.merge_fragments(nodes, centres, areas, pairs, lengths, members), plane_n)
+                      for nodes, plane_n in layers]
+            if members:
+                lengths = np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1)
+
         groups: list[Group] = []
         medians: list[float] = []
         tolerances: list[float] = []
@@ -385,7 +405,8 @@ class SurfaceGraphGrouper(Stage):
                     if len(split.nodes) < p.min_pack_products:
                         continue
                     packs.append((split, layer_spacing, plane_n))
-                    groups.append(self._make_group(split, ids, centres, areas, lp, ll, layer_spacing, plane_n))
+                    groups.append(self._make_group(split, ids, centres, areas, lp, ll, layer_spacing, plane_n,
+                                                   members))
                     medians.append(split.median_m)
                     tolerances.append(split.tolerance_m)
             kept_edges.append(lp[kept])
@@ -535,19 +556,51 @@ class SurfaceGraphGrouper(Stage):
                 continue
             rid = np.array(g.region_ids)
             cen = np.asarray(g.info["centres_m"])
+            part_of_region = parts[g.info["product_index"]]
             for k in np.unique(parts):
-                sel = parts == k
+                sel = part_of_region == k
                 info = dict(g.info)
                 info["centres_m"] = cen[sel].copy()
+                info["product_index"] = np.unique(g.info["product_index"][sel], return_inverse=True)[1]
                 info["split_by"] = "lattice_prior"
                 out_g.append(Group(region_ids=tuple(int(r) for r in rid[sel]), info=info))
                 out_m.append(medians[i])
                 out_t.append(tolerances[i])
         return out_g, out_m, out_t
 
+    def merge_fragments(self, nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, pairs: np.ndarray,
+                        lengths: np.ndarray, members: dict[int, np.ndarray]) -> np.ndarray:
+        """Nodes of one layer after merging pieces of one top (``fragment_max_rel``): each
+        cluster of tops closer than that fraction of the median nearest-neighbour spacing keeps
+        its largest node, moved (in ``centres``, in place) to the cluster's area-weighted centre;
+        ``members`` maps it to the other nodes. Returns the layer's remaining nodes."""
+        if len(nodes) < 3:
+            return nodes
+        lp, ll = _sub_edges(nodes, pairs, lengths)
+        if len(lp) == 0:
+            return nodes
+        nn = np.full(len(centres), np.inf)
+        np.minimum.at(nn, lp[:, 0], ll)
+        np.minimum.at(nn, lp[:, 1], ll)
+        spacing = float(np.median(nn[nodes][np.isfinite(nn[nodes])]))
+        short = lp[ll < self.params.fragment_max_rel * spacing]
+        if len(short) == 0:
+            return nodes
+        drop: list[np.ndarray] = []
+        for comp in components(np.unique(short), short):
+            if len(comp) < 2:
+                continue
+            w = areas[comp] / areas[comp].sum()
+            rep = int(comp[np.argmax(areas[comp])])
+            centres[rep] = w @ centres[comp]
+            rest = comp[comp != rep]
+            members[rep] = rest
+            drop.append(rest)
+        return nodes[~np.isin(nodes, np.concatenate(drop))] if drop else nodes
+
     def _make_group(self, split: PackSplit, ids: np.ndarray, centres: np.ndarray, areas: np.ndarray,
                     pairs: np.ndarray, lengths: np.ndarray, layer_spacing: float,
-                    plane_n: np.ndarray) -> Group:
+                    plane_n: np.ndarray, members: dict[int, np.ndarray] | None = None) -> Group:
         nodes = split.nodes
         if split.edges.size:
             spacing, source = float(np.median(lengths[split.edges])), "edges"
@@ -558,10 +611,16 @@ class SurfaceGraphGrouper(Stage):
             cos = np.abs(c @ plane_n) / np.linalg.norm(c, axis=1)
             area = float((areas[nodes] / np.clip(cos, 0.25, 1.0)).mean())
             spacing, source = float(2.0 * np.sqrt(area / np.pi)), "top_diameter"
-        info = {"spacing_m": spacing, "spacing_source": source, "centres_m": centres[nodes].copy(),
+        region_nodes, product = nodes, np.arange(len(nodes))
+        extra = [(members[int(k)], j) for j, k in enumerate(nodes) if members and int(k) in members]
+        if extra:  # the pieces of a merged top: its regions, at the merged top's centre
+            region_nodes = np.concatenate([nodes] + [m for m, _ in extra])
+            product = np.concatenate([product] + [np.full(len(m), j) for m, j in extra])
+        info = {"spacing_m": spacing, "spacing_source": source, "centres_m": centres[nodes][product],
+                "product_index": product,
                 "plane_normal": np.asarray(plane_n, dtype=np.float64), "median_m": split.median_m,
                 "tolerance_m": split.tolerance_m}
-        return Group(region_ids=tuple(int(r) for r in ids[nodes]), info=info)
+        return Group(region_ids=tuple(int(r) for r in ids[region_nodes]), info=info)
 
 
 def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray

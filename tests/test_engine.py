@@ -162,3 +162,19 @@ def test_relabelled_regions_equal_a_fresh_build(two_box_scene):
     np.testing.assert_array_equal(np.sort(after.pixels(2)), np.sort(fresh.pixels(2)))
     gone = before.relabelled(np.where(labels == 5, 0, labels), capture, changed=np.array([5]))
     assert list(gone.ids) == [1, 2]
+
+
+def test_errors_survive_pickling_for_worker_processes():
+    """A worker process hands its error back by pickling; an error class that cannot be rebuilt
+    from its pickle kills multiprocessing's result thread and hangs the pool."""
+    import pickle
+
+    from framework.errors import CaptureError, ConfigError, OutputExistsError, StageError
+
+    for err in (StageError("group", "surface_graph", "scene-0000", "IndexError: boom"),
+                CaptureError("/x/capture.json", "bad", field="camera.fx"),
+                ConfigError("bad value", path="site.yaml", location="routes.box"),
+                OutputExistsError("/x/result.json")):
+        back = pickle.loads(pickle.dumps(err))
+        assert type(back) is type(err) and str(back) == str(err)
+        assert vars(back) == vars(err)

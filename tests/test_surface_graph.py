@@ -236,3 +236,37 @@ def test_lattice_rule_keeps_a_staggered_layout_connected():
             for i in range(3) for j in range(4)]
     out, _ = run(tops, neighbour_rule="lattice", median_by_direction=True)
     assert len(out.groups) == 1 and len(out.groups[0].region_ids) == 12
+
+
+def test_pieces_of_one_top_become_one_product_of_the_pack():
+    """Beyond the paper: a speckled lid segmented in two regions. Without the rule its pieces are
+    two products 2 cm apart (13 products, so no complete 3 x 4 lattice for the lattice prior);
+    with ``fragment_max_rel`` they are one product at their merged centre and the pack keeps
+    both regions."""
+    discs = sb.pack(0.0, 0.0, 3, 4, CAN_S, 0.025, 0.30)
+    scene = sb.Scene(discs=discs)
+    cap = sb.render(scene, CAM)
+    labels = sb.label_image(scene, CAM)
+    vs, us = np.nonzero(labels == 6)  # one lid in the middle row
+    right = us > np.median(us)
+    labels[vs[right], us[right]] = 99  # its right half: a second region
+    regions = Regions.from_labels(labels, cap)
+    ids = tuple(int(r) for r in regions.ids)
+    params = {"neighbour_rule": "lattice", "median_by_direction": True, "tolerance_rel": 0.05,
+              "min_pack_products": 3}
+    plain = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params)).group(cap, regions, ids)
+    assert [len(np.unique(g.info["product_index"])) for g in plain.groups] == [13]
+    out = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params, fragment_max_rel=0.35)).group(cap, regions, ids)
+    assert [len(g.region_ids) for g in out.groups] == [13]
+    g = out.groups[0]
+    assert set(g.region_ids) == set(ids)
+    prod = g.info["product_index"]
+    assert len(np.unique(prod)) == 12
+    k6, k99 = g.region_ids.index(6), g.region_ids.index(99)
+    assert prod[k6] == prod[k99]
+    true_centre = np.average(
+        [regions.centroid[regions.index_of[6]], regions.centroid[regions.index_of[99]]], axis=0,
+        weights=[regions.pixel_count[regions.index_of[6]], regions.pixel_count[regions.index_of[99]]])
+    np.testing.assert_allclose(g.info["centres_m"][k6], true_centre, atol=1e-5)  # area weights: z^2 px
+    np.testing.assert_allclose(g.info["centres_m"][k99], g.info["centres_m"][k6])
+    assert g.info["spacing_m"] == pytest.approx(CAN_S, abs=0.001)
