@@ -155,6 +155,12 @@ class AreaCircle(Stage):
         """Smallest horizontal region that can be the ground (floor) the pallet stands on."""
         ground_max_lower_frac: float = Field(default=0.05, ge=0.0, le=1.0)
         """The ground has (almost) nothing lower around it: at most this fraction of its ring."""
+        ground_max_below_frac: float = Field(default=0.05, ge=0.0, le=1.0)
+        """... nor below it anywhere: at most this fraction of all measured points (stray returns)."""
+        ground_min_points_frac: float = Field(default=0.05, gt=0.0, le=1.0)
+        """A floor seen only in pieces (no region large enough): the lowest level holding this
+        fraction of the measured points is the ground, when a large horizontal region has more
+        than ``ground_max_below_frac`` of the points below it."""
         support_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
         """Roughly horizontal: normal within this angle of the camera's viewing axis."""
         curved_min_deg: float = Field(default=0.0, ge=0.0, le=180.0)
@@ -223,7 +229,7 @@ class AreaCircle(Stage):
         circles = np.full((n, 3), np.nan)
         higher, lower = border_height_fractions(capture, regions, p.support_ring_m, p.support_step_m,
                                                 p.support_min_ring_px, p.support_noise_k)
-        support = support_mask(regions, higher, lower, p)
+        support = support_mask(regions, higher, lower, p, capture.points)
         up = up_direction(regions, p.support_max_tilt_deg)
         cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
         level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
@@ -500,6 +506,10 @@ def _rings(regions: Regions, valid: np.ndarray, sel: np.ndarray, r: int) -> tupl
     return sel[k[ok]], src[ok].astype(np.int64)
 
 
+_GROUND_SAMPLE_STRIDE = 4
+"""Every 4th pixel in both directions is enough to tell how much of the scene lies below a level."""
+
+
 def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:
     """(3,) unit "up" (towards the camera, normal to the floor): the area-weighted mean normal
     of the roughly horizontal regions, or -z when there are none."""
@@ -514,13 +524,17 @@ def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:
 
 
 def ground_height(heights: np.ndarray, area: np.ndarray, horizontal: np.ndarray, lower: np.ndarray,
-                  p: AreaCircle.Params) -> float | None:
+                  p: AreaCircle.Params, point_heights: np.ndarray | None = None) -> float | None:
     """Height (along "up") of the ground the pallet stands on, or None when it is not seen.
 
     The ground is the lowest roughly horizontal region of at least ``ground_min_area_m2`` with
     nothing lower around it (at most ``ground_max_lower_frac`` of its border ring is lower):
     nothing is below a floor, while every item top or deck board has gaps or edges dropping
     below it. Without such a region (a close view that shows only item tops) there is none.
+    With ``point_heights`` (heights of a sample of all measured points), a candidate with more
+    than ``ground_max_below_frac`` of them lower than it by ``support_level_tol_m`` is no ground
+    (a large carton top on a floor the sensor sees only in pieces): the ground is then the
+    lowest level that holds ``ground_min_points_frac`` of the points (:func:`lowest_dense_level`).
     """
     cand = horizontal & (area >= p.ground_min_area_m2) & np.isfinite(heights) \
         & (np.nan_to_num(lower, nan=0.0) <= p.ground_max_lower_frac)
@@ -528,11 +542,31 @@ def ground_height(heights: np.ndarray, area: np.ndarray, horizontal: np.ndarray,
         return None
     lowest_any = float(np.nanmin(np.where(horizontal & (area >= p.ground_min_area_m2), heights, np.nan)))
     g = float(heights[cand].min())
+    if point_heights is not None and point_heights.size and \
+            float(np.mean(point_heights < g - p.support_level_tol_m)) > p.ground_max_below_frac:
+        return lowest_dense_level(point_heights, p.support_level_tol_m, p.ground_min_points_frac)
     # the ground must be the lowest large horizontal surface there is
     return g if g <= lowest_any + p.support_level_tol_m else None
 
 
-def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: AreaCircle.Params) -> np.ndarray:
+def lowest_dense_level(heights: np.ndarray, tol_m: float, min_frac: float) -> float | None:
+    """Median height of the lowest ``tol_m``-wide level holding at least ``min_frac`` of
+    ``heights`` (a floor seen in pieces), or None when no level is that dense."""
+    h = np.sort(heights[np.isfinite(heights)])
+    if h.size == 0:
+        return None
+    need = max(1, int(np.ceil(min_frac * h.size)))
+    # points within tol_m above each point: the first point that starts a dense enough level
+    count = np.searchsorted(h, h + tol_m, side="right") - np.arange(h.size)
+    dense = np.flatnonzero(count >= need)
+    if dense.size == 0:
+        return None
+    lo = int(dense[0])
+    return float(np.median(h[lo:lo + int(count[lo])]))
+
+
+def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: AreaCircle.Params,
+                 points: np.ndarray | None = None) -> np.ndarray:
     """Which regions are support (see the module docstring): everything within
     ``support_level_span_m`` of the ground (floor, pallet deck and blocks, stray returns on
     them) when the ground is seen; regions overlooked along most of their border in any case.
@@ -541,6 +575,8 @@ def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: Are
     ----------
     regions : the segmentation (N regions).
     higher, lower : (N,) fractions of each region's outer ring higher / lower than it (NaN = undecided).
+    points : optional (H, W, 3) point cloud; a strided sample of it checks that nothing much is
+        below the ground (:func:`ground_height`).
 
     Returns
     -------
@@ -552,7 +588,12 @@ def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: Are
     up = up_direction(regions, p.support_max_tilt_deg)
     heights = regions.centroid @ up
     horizontal = np.nan_to_num(regions.normal @ up) >= np.cos(np.radians(p.support_max_tilt_deg))
-    ground = ground_height(heights, regions.area_m2, horizontal, lower, p)
+    point_heights = None
+    if points is not None:
+        sample = points[::_GROUND_SAMPLE_STRIDE, ::_GROUND_SAMPLE_STRIDE].reshape(-1, 3)
+        sample = sample[np.isfinite(sample).all(axis=1)]
+        point_heights = sample.astype(np.float64) @ up
+    ground = ground_height(heights, regions.area_m2, horizontal, lower, p, point_heights)
     if ground is None:
         return by_border
     return by_border | (np.nan_to_num(heights - ground, nan=np.inf) <= p.support_level_span_m)

@@ -364,3 +364,33 @@ def test_intensity_tops_when_refinement_emptied_the_highest_region_id():
                                                         2000.0, seen)
     assert next_id == 5 and out_labels[-1] == "product_top" and len(seen) == 1  # the dark disc
     assert 2 in split_ids and 4 in split_ids
+
+
+def test_a_floor_seen_only_in_pieces_is_still_the_ground_under_a_large_carton():
+    """The floor is cut into 12 x 12 small pieces (a speckled RGB-D floor), so the only large level
+    region is a 0.5 x 0.4 m carton top with nothing lower along its border ring (its sides are
+    steep). It must not be taken for the ground: most measured points lie 0.45 m below it. The
+    lowest dense level of the points is the ground instead, and the floor pieces are support."""
+    cam = sb.camera(320, 240, 300.0)
+    scene = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.5, 0.4, 0.45)], camera_height_m=1.8)
+    cap = sb.render(scene, cam, depth_noise_m=0.005)
+    truth = sb.label_image(scene, cam)
+    vv, uu = np.mgrid[0:cam.height, 0:cam.width]
+    pieces = 2 + (vv * 12 // cam.height) * 12 + uu * 12 // cam.width
+    labels = np.where(truth == 0, pieces, truth)
+    regions = Regions.from_labels(labels, cap)
+    assert regions.area_m2[regions.index_of[1]] > 0.05 > regions.area_m2[regions.index_of[2]]
+    from plugins.area_circle import border_height_fractions, lowest_dense_level, support_mask
+
+    p = AreaCircle.Params(ground_max_lower_frac=1.0)  # the carton's ring passes the border test
+    higher, lower = border_height_fractions(cap, regions, p.support_ring_m, p.support_step_m, 12, 3.0)
+    naive = support_mask(regions, higher, lower, p)  # no point check: the carton is "the ground"
+    assert naive[regions.index_of[1]]
+    checked = support_mask(regions, higher, lower, p, cap.points)
+    assert not checked[regions.index_of[1]]
+    assert checked[[regions.index_of[r] for r in range(2, 146) if r in regions.index_of]].all()
+    by_id = dict(zip(map(int, regions.ids), AreaCircle(p).classify(cap, regions).labels, strict=True))
+    assert by_id[1] == "box" and {lab for r, lab in by_id.items() if r > 1} == {"support"}
+    z = np.array([1.8, 1.8, 1.8, 1.35, 1.8])
+    assert lowest_dense_level(-z, 0.03, 0.5) == pytest.approx(-1.8)
+    assert lowest_dense_level(-z, 0.03, 0.9) is None
