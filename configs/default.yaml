@@ -11,6 +11,8 @@ segmenter:
   params:
     alpha: 0.25                  # eq. 1 weight of luminance vs curvature
     min_region_area_m2: 0.00015  # smaller regions are dropped
+    hole_max_span_steps: 2.0     # beyond the paper: a dropout hole between depths 2 steps apart is a
+                                 # boundary, not a speckle to bridge (RGB-D box edges over the floor)
 
 classifier:
   plugin: area_circle

@@ -101,6 +101,10 @@ class WatershedEdges(Stage):
         separates surfaces joined by a neck narrower than twice this."""
         min_region_area_m2: float = Field(default=1.5e-4, ge=0.0, le=10.0)
         """Regions with a smaller metric area are dropped (a 28 mm cap is 6.2e-4 m2)."""
+        hole_max_span_steps: float = Field(default=0.0, ge=0.0, le=100.0)
+        """Beyond the paper, 0 = off: a dropout hole whose valid neighbours span more than this
+        many depth steps (``depth_step_m`` or the noise-scaled step) is not bridged: it lies on a
+        step between two surfaces (a box edge over the floor seen through a few missing pixels)."""
         hole_max_diameter_m: float = Field(default=0.015, ge=0.0, le=0.1)
         """Dropout holes (connected invalid pixels) no wider and no larger than a disc of this
         diameter are bridged: seeds and basins grow across them, so a speckled dark or shiny
@@ -135,8 +139,14 @@ class WatershedEdges(Stage):
             # second core while the normals and the curvature are computed (same results)
             l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
             l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
-            step = depth_steps(capture.points[..., 2], valid, p.depth_step_m, p.step_noise_k, planes[2])
-            holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px))
+            z = capture.points[..., 2]
+            step = depth_steps(z, valid, p.depth_step_m, p.step_noise_k, planes[2])
+            span = np.inf
+            if p.hole_max_span_steps > 0:
+                dzu = np.abs(np.subtract(planes[2][:, 1:], planes[2][:, :-1]))
+                thr = step_threshold(dzu, valid[:, 1:] & valid[:, :-1], p.depth_step_m, p.step_noise_k)
+                span = p.hole_max_span_steps * thr
+            holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px), z, span)
             if p.bridge_min_valid_frac < 1.0:
                 holes |= dense_dropouts(capture.points[..., 2], valid,
                                         odd_at_least_1(metres_to_px(p.bridge_window_m, fp, limit_px)),
@@ -336,6 +346,12 @@ def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float
     return 1.4826 * float(np.median(sample)) if sample.size else 0.0
 
 
+def step_threshold(dzu: np.ndarray, pair_u: np.ndarray, step_m: float, noise_k: float) -> float:
+    """The depth step of :func:`depth_steps`: ``max(step_m, noise_k * sigma)``, ``sigma`` the
+    robust standard deviation of the horizontal neighbour differences ``dzu`` where ``pair_u``."""
+    return max(step_m, noise_k * robust_sigma(dzu, pair_u))
+
+
 def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
                 filled: np.ndarray | None = None) -> np.ndarray:
     """Pixels on either side of a depth discontinuity between two valid 4-neighbours.
@@ -361,7 +377,7 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
     np.abs(dzv, out=dzv)
     pair_u = valid[:, 1:] & valid[:, :-1]
     pair_v = valid[1:, :] & valid[:-1, :]
-    thr = max(step_m, noise_k * robust_sigma(dzu, pair_u))
+    thr = step_threshold(dzu, pair_u, step_m, noise_k)
     su = pair_u & (dzu > thr)
     sv = pair_v & (dzv > thr)
     out = np.zeros(z.shape, bool)
@@ -426,7 +442,8 @@ def _diagonal_kernels(n: int) -> tuple[np.ndarray, np.ndarray]:
     return d, np.fliplr(d).copy()
 
 
-def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
+def small_holes(valid: np.ndarray, max_diameter_px: float, z: np.ndarray | None = None,
+                max_span_m: float = np.inf) -> np.ndarray:
     """Invalid pixels in 8-connected holes no wider and no larger than a disc of
     ``max_diameter_px``: sensor dropouts inside a surface, not gaps between items.
 
@@ -434,6 +451,9 @@ def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
     ----------
     valid : (H, W) bool.
     max_diameter_px : the largest hole's bounding-box side, in pixels.
+    z, max_span_m : with a depth map, a hole whose valid 8-neighbours span more than
+        ``max_span_m`` in depth is no dropout inside one surface: it lies on a step between two
+        (a box's edge over the floor, seen through a few missing pixels).
 
     Returns
     -------
@@ -458,9 +478,29 @@ def small_holes(valid: np.ndarray, max_diameter_px: float) -> np.ndarray:
     # compact only: a short piece of a gap line between two items (1 x 4 px) is no dropout
     compact = (side <= 2) | (np.minimum(bw, bh) * 2 >= side)
     small = compact & (side <= max_diameter_px) & (area <= np.pi / 4.0 * max_diameter_px**2 + 1)
+    if z is not None and np.isfinite(max_span_m) and small.any():
+        small &= ~_ring_spans_exceed(lab, small, valid, z, max_span_m)
     out = np.zeros(valid.shape, bool)
     out.ravel()[pix] = small[hole - 1]
     return out
+
+
+def _ring_spans_exceed(lab: np.ndarray, candidate: np.ndarray, valid: np.ndarray, z: np.ndarray,
+                       max_span_m: float) -> np.ndarray:
+    """(n_holes,) bool: holes (labels 1..n of ``lab``) among ``candidate`` whose valid
+    8-neighbours span more than ``max_span_m`` in depth. A pixel next to two holes counts for
+    the higher-numbered one only."""
+    keep = np.concatenate([[False], candidate])
+    cand_lab = np.where(keep[lab], lab, 0).astype(np.float32)  # exact below 2^24 labels
+    grown = cv2.dilate(cand_lab, np.ones((3, 3), np.uint8))
+    ring = valid & (grown > 0)
+    hole = grown[ring].astype(np.int64) - 1
+    depth = z[ring].astype(np.float64)
+    lo = np.full(candidate.size, np.inf)
+    hi = np.full(candidate.size, -np.inf)
+    np.minimum.at(lo, hole, depth)
+    np.maximum.at(hi, hole, depth)
+    return (hi - lo) > max_span_m
 
 
 def edge_value(l: np.ndarray, c: np.ndarray, alpha: float) -> np.ndarray:

@@ -235,3 +235,40 @@ def test_small_holes_with_more_holes_than_16_bit_labels():
     valid[::3, ::3] = False  # 67600 isolated dropouts
     valid[300:302, 100:140] = False  # and a gap line
     assert np.array_equal(we.small_holes(valid, 4.0), _small_holes_by_cv2_stats(valid, 4.0))
+
+
+def test_a_dropout_on_a_depth_step_is_not_bridged():
+    """A 2 x 2 hole inside a flat face is bridged; the same hole where a box edge (1.9 m) meets
+    the floor (2.3 m) is not, once its neighbours' depth span is checked."""
+    z = np.full((40, 60), 2.3, np.float32)
+    z[:, :30] = 1.9  # a box top left of column 30, the floor right of it
+    valid = np.ones(z.shape, bool)
+    valid[10:12, 29:31] = False  # on the step
+    valid[25:27, 10:12] = False  # inside the box top
+    z[~valid] = np.nan
+    plain = we.small_holes(valid, 4.0)
+    assert plain[10:12, 29:31].all() and plain[25:27, 10:12].all()
+    checked = we.small_holes(valid, 4.0, z, 0.02)
+    assert not checked[10:12, 29:31].any() and checked[25:27, 10:12].all()
+    z_noisy = z + np.random.default_rng(0).normal(0.0, 0.004, z.shape).astype(np.float32)
+    assert np.array_equal(we.small_holes(valid, 4.0, z_noisy, 0.05), checked)  # noise < span limit
+
+
+def test_hole_span_rule_separates_a_box_from_the_floor_across_dropouts():
+    """Rendered box over the floor; its whole left edge is a dashed line of 2 x 2 dropouts
+    (every other pair of rows). With the span rule on, box and floor stay separate regions."""
+    cam = sb.camera(200, 160, 300.0)
+    scene = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.4, 0.3, 0.4)], camera_height_m=1.8)
+    cap = sb.render(scene, cam)
+    truth = sb.label_image(scene, cam)
+    cols = np.flatnonzero((truth == 1).any(axis=0))
+    edge = int(cols[0])
+    pts = cap.points.copy()
+    for v in range(0, 160, 4):
+        pts[v:v + 2, edge - 1:edge + 1] = np.nan
+    cap2 = Capture(intensity=cap.intensity, points=pts, camera=cam)
+    p = we.WatershedEdges.Params(hole_max_span_steps=2.0)
+    regions = we.WatershedEdges(p).segment(cap2)
+    box_label = np.bincount(regions.labels[truth == 1]).argmax()
+    floor_px = (truth == 0) & np.isfinite(pts[..., 2])
+    assert box_label > 0 and (regions.labels[floor_px] == box_label).mean() < 0.01
