@@ -33,7 +33,11 @@ routes:
   box:
     kind: box
     grouper: {plugin: single}
-    pose: {plugin: plane_ransac}
+    pose:
+      plugin: plane_ransac
+      params:
+        bridge_dropouts: true    # beyond the paper: dropouts between a face's inliers count for its
+                                 # border trimming (dark, speckled carton tops keep their size)
   product_top:
     kind: shrink_wrap
     grouper:

@@ -282,10 +282,10 @@ class PlaneRansac(Stage):
         keep_part_fraction: float = Field(default=0.25, gt=0.0, le=1.0)
         """Box: besides the largest inlier part, parts at least this fraction of its size are kept
         (a face split by a line of dropouts); smaller ones are strays."""
-        bridge_dropouts: bool = True
-        """Box: unmeasured pixels next to inliers count as the face for the border trimming and
-        the part sizes (a dark, speckled face is not eaten to its solid patches); the rectangle
-        still comes from measured inliers only."""
+        bridge_dropouts: bool = False
+        """Box: unmeasured pixels between inliers (a closing by the trimming square) count as the
+        face for the border trimming and the part sizes (a dark, speckled face is not eaten to
+        its solid patches); the rectangle still comes from measured inliers only."""
         edge_expand_px: float = Field(default=0.5, ge=0.0, le=5.0)
         """Box: a rectangle side along the pixel grid is pushed out by this many pixel footprints."""
         min_side_m: float = Field(default=0.01, gt=0.0)
@@ -355,7 +355,10 @@ class PlaneRansac(Stage):
             ys, xs = slice(max(v0, 0), min(v0 + shape[0], h_img)), slice(max(u0, 0), min(u0 + shape[1], w))
             invalid = np.ones(shape, dtype=bool)
             invalid[ys.start - v0:ys.stop - v0, xs.start - u0:xs.stop - u0] = ~capture.valid[ys, xs]
-            near = cv2.dilate(mask, np.ones((3, 3), np.uint8)) > 0
+            # a closing fills the gaps between inliers but does not grow the face's outline, so a
+            # sparse fragment is not turned into a face the trimming would keep
+            k = np.ones((2 * max(trim, 1) + 1,) * 2, np.uint8)
+            near = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k) > 0
             dense = (mask > 0) | (invalid & near)
             dense[:pad] = dense[-pad:] = False
             dense[:, :pad] = dense[:, -pad:] = False

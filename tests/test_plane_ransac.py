@@ -142,10 +142,11 @@ def test_face_split_by_a_dropout_line_stays_whole():
     regions = Regions.from_labels(labels, cap)
     gt = sb.box_gt("b", box, scene.camera_height_m)
     assert_pose(PlaneRansac().estimate(cap, regions, Group((1,))), gt.pose, gt.size, size_m=0.002)
-    strict = PlaneRansac.Params(keep_part_fraction=1.0, bridge_dropouts=False)
+    strict = PlaneRansac.Params(keep_part_fraction=1.0)
     only_largest = PlaneRansac(strict).estimate(cap, regions, Group((1,)))
     assert only_largest.size[0] < 0.36
-    bridged = PlaneRansac(PlaneRansac.Params(keep_part_fraction=1.0)).estimate(cap, regions, Group((1,)))
+    bridged = PlaneRansac(PlaneRansac.Params(keep_part_fraction=1.0, bridge_dropouts=True)).estimate(
+        cap, regions, Group((1,)))
     assert_pose(bridged, gt.pose, gt.size, size_m=0.002)  # the 2-pixel line is bridged
 
 
@@ -162,8 +163,9 @@ def test_speckled_dark_face_keeps_its_size():
     labels = np.where(np.isfinite(pts[..., 2]), labels, 0)
     regions = Regions.from_labels(labels, cap)
     gt = sb.box_gt("b", box, scene.camera_height_m)
-    assert_pose(PlaneRansac().estimate(cap, regions, Group((1,))), gt.pose, gt.size, size_m=0.006)
-    eaten = PlaneRansac(PlaneRansac.Params(bridge_dropouts=False)).estimate(cap, regions, Group((1,)))
+    bridged = PlaneRansac(PlaneRansac.Params(bridge_dropouts=True))
+    assert_pose(bridged.estimate(cap, regions, Group((1,))), gt.pose, gt.size, size_m=0.006)
+    eaten = PlaneRansac().estimate(cap, regions, Group((1,)))
     assert not isinstance(eaten, Item) or eaten.size[0] < 0.3
 
 
