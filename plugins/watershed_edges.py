@@ -479,28 +479,26 @@ def small_holes(valid: np.ndarray, max_diameter_px: float, z: np.ndarray | None 
     compact = (side <= 2) | (np.minimum(bw, bh) * 2 >= side)
     small = compact & (side <= max_diameter_px) & (area <= np.pi / 4.0 * max_diameter_px**2 + 1)
     if z is not None and np.isfinite(max_span_m) and small.any():
-        small &= ~_ring_spans_exceed(lab, small, valid, z, max_span_m)
+        small &= ~_ring_spans_exceed(pix[by_hole], starts, valid, z, max_span_m)
     out = np.zeros(valid.shape, bool)
     out.ravel()[pix] = small[hole - 1]
     return out
 
 
-def _ring_spans_exceed(lab: np.ndarray, candidate: np.ndarray, valid: np.ndarray, z: np.ndarray,
+def _ring_spans_exceed(hole_pix: np.ndarray, starts: np.ndarray, valid: np.ndarray, z: np.ndarray,
                        max_span_m: float) -> np.ndarray:
-    """(n_holes,) bool: holes (labels 1..n of ``lab``) among ``candidate`` whose valid
-    8-neighbours span more than ``max_span_m`` in depth. A pixel next to two holes counts for
-    the higher-numbered one only."""
-    keep = np.concatenate([[False], candidate])
-    cand_lab = np.where(keep[lab], lab, 0).astype(np.float32)  # exact below 2^24 labels
-    grown = cv2.dilate(cand_lab, np.ones((3, 3), np.uint8))
-    ring = valid & (grown > 0)
-    hole = grown[ring].astype(np.int64) - 1
-    depth = z[ring].astype(np.float64)
-    lo = np.full(candidate.size, np.inf)
-    hi = np.full(candidate.size, -np.inf)
-    np.minimum.at(lo, hole, depth)
-    np.maximum.at(hi, hole, depth)
-    return (hi - lo) > max_span_m
+    """(n_holes,) bool: holes whose valid 8-neighbours span more than ``max_span_m`` in depth.
+
+    ``hole_pix`` holds the flat indices of every hole's pixels, grouped by hole (hole ``k`` from
+    ``starts[k]``). The 3 x 3 minimum and maximum of the valid depths (OpenCV erosion and
+    dilation with invalid pixels neutral) at a hole's pixels cover exactly its neighbours."""
+    zf = np.where(valid, z, np.inf).astype(np.float32)
+    k = np.ones((3, 3), np.uint8)
+    lo = cv2.erode(zf, k, borderType=cv2.BORDER_CONSTANT, borderValue=np.inf).ravel()[hole_pix]
+    np.copyto(zf, -np.inf, where=~valid)
+    hi = cv2.dilate(zf, k, borderType=cv2.BORDER_CONSTANT, borderValue=-np.inf).ravel()[hole_pix]
+    span = np.maximum.reduceat(hi, starts) - np.minimum.reduceat(lo, starts)
+    return span > max_span_m  # no valid neighbour: -inf - inf, never exceeds
 
 
 def edge_value(l: np.ndarray, c: np.ndarray, alpha: float) -> np.ndarray:
