@@ -67,7 +67,7 @@ from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
-from plugins.pack_rows import row_gap_split
+from plugins.pack_rows import plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
 """A direction family needs this fraction of a component's edges (and 3) for its own median;
@@ -185,10 +185,16 @@ def near_neighbour_mask(n_nodes: int, pairs: np.ndarray, lengths: np.ndarray, fa
     """
     if len(pairs) == 0:
         return np.zeros(0, dtype=bool)
+    nn = nearest_distances(n_nodes, pairs, lengths)
+    return lengths <= factor * np.minimum(nn[pairs[:, 0]], nn[pairs[:, 1]])
+
+
+def nearest_distances(n_nodes: int, pairs: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(N,) each node's shortest edge length (inf for a node without edges), metres."""
     nn = np.full(n_nodes, np.inf)
     np.minimum.at(nn, pairs[:, 0], lengths)
     np.minimum.at(nn, pairs[:, 1], lengths)
-    return lengths <= factor * np.minimum(nn[pairs[:, 0]], nn[pairs[:, 1]])
+    return nn
 
 
 def lattice_neighbour_mask(centres: np.ndarray, pairs: np.ndarray, lengths: np.ndarray, beta: float) -> np.ndarray:
@@ -400,7 +406,7 @@ class SurfaceGraphGrouper(Stage):
             fam = (direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, p.direction_tol_deg)
                    if p.median_by_direction else np.zeros(len(lp), dtype=np.int64))
             for comp in components(nodes, lp):
-                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, ll, plane_n):
+                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, plane_n):
                     kept[split.edges] = True
                     if len(split.nodes) < p.min_pack_products:
                         continue
@@ -503,7 +509,7 @@ class SurfaceGraphGrouper(Stage):
         return out
 
     def split_rows(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
-                   lengths: np.ndarray, plane_n: np.ndarray) -> list[PackSplit]:
+                   plane_n: np.ndarray) -> list[PackSplit]:
         """Each pack cut at its row gaps (``row_gap_split``; unchanged when off)."""
         p = self.params
         if not p.row_gap_split:
@@ -579,9 +585,7 @@ class SurfaceGraphGrouper(Stage):
         lp, ll = _sub_edges(nodes, pairs, lengths)
         if len(lp) == 0:
             return nodes
-        nn = np.full(len(centres), np.inf)
-        np.minimum.at(nn, lp[:, 0], ll)
-        np.minimum.at(nn, lp[:, 1], ll)
+        nn = nearest_distances(len(centres), lp, ll)
         spacing = float(np.median(nn[nodes][np.isfinite(nn[nodes])]))
         short = lp[ll < self.params.fragment_max_rel * spacing]
         if len(short) == 0:
@@ -640,10 +644,7 @@ def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
     k = len(centres)
     if k < 2 or not np.isfinite(spacing) or spacing <= 0:
         return None
-    n = np.asarray(plane_n, dtype=np.float64)
-    e1 = np.cross(n, [0.0, 1.0, 0.0] if abs(n[1]) < 0.9 else [1.0, 0.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
+    e1, e2 = plane_axes(plane_n)
     xy = np.stack([(centres - centres.mean(0)) @ e1, (centres - centres.mean(0)) @ e2], axis=1)
     (_, _), (_, _), ang = cv2.minAreaRect(xy.astype(np.float32))
     th = np.radians(ang)

@@ -140,12 +140,8 @@ class WatershedEdges(Stage):
             l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
             l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
             z = capture.points[..., 2]
-            step = depth_steps(z, valid, p.depth_step_m, p.step_noise_k, planes[2])
-            span = np.inf
-            if p.hole_max_span_steps > 0:
-                dzu = np.abs(np.subtract(planes[2][:, 1:], planes[2][:, :-1]))
-                thr = step_threshold(dzu, valid[:, 1:] & valid[:, :-1], p.depth_step_m, p.step_noise_k)
-                span = p.hole_max_span_steps * thr
+            step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, planes[2])
+            span = p.hole_max_span_steps * thr if p.hole_max_span_steps > 0 else np.inf
             holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px), z, span)
             if p.bridge_min_valid_frac < 1.0:
                 holes |= dense_dropouts(capture.points[..., 2], valid,
@@ -346,12 +342,6 @@ def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float
     return 1.4826 * float(np.median(sample)) if sample.size else 0.0
 
 
-def step_threshold(dzu: np.ndarray, pair_u: np.ndarray, step_m: float, noise_k: float) -> float:
-    """The depth step of :func:`depth_steps`: ``max(step_m, noise_k * sigma)``, ``sigma`` the
-    robust standard deviation of the horizontal neighbour differences ``dzu`` where ``pair_u``."""
-    return max(step_m, noise_k * robust_sigma(dzu, pair_u))
-
-
 def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
                 filled: np.ndarray | None = None) -> np.ndarray:
     """Pixels on either side of a depth discontinuity between two valid 4-neighbours.
@@ -370,6 +360,12 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
     -------
     (H, W) bool.
     """
+    return depth_steps_and_threshold(z, valid, step_m, noise_k, filled)[0]
+
+
+def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
+                              filled: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """:func:`depth_steps` and the step it used, ``max(step_m, noise_k * sigma)`` metres."""
     zf = np.where(valid, z, 0).astype(np.float32) if filled is None else filled
     dzu = np.subtract(zf[:, 1:], zf[:, :-1])
     np.abs(dzu, out=dzu)
@@ -377,7 +373,7 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
     np.abs(dzv, out=dzv)
     pair_u = valid[:, 1:] & valid[:, :-1]
     pair_v = valid[1:, :] & valid[:-1, :]
-    thr = step_threshold(dzu, pair_u, step_m, noise_k)
+    thr = max(step_m, noise_k * robust_sigma(dzu, pair_u))
     su = pair_u & (dzu > thr)
     sv = pair_v & (dzv > thr)
     out = np.zeros(z.shape, bool)
@@ -385,7 +381,7 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
     out[:, :-1] |= su
     out[1:, :] |= sv
     out[:-1, :] |= sv
-    return out
+    return out, thr
 
 
 def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_frac: float,
