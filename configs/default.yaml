@@ -26,6 +26,7 @@ classifier:
     seam_repeat_min_ncc: 0.5     # ... or, with no seam, where its print repeats with that period
     seam_min_side_m: 0.15        # each carton of such a split is at least 15 cm long
     product_seam_split: true     # ... and a pack's carton products segmented as one region likewise
+    product_seam_split_rect: true # ... also a region that passes as one rectangular product (two merged)
     intensity_circles: true      # beyond the paper: tops the sensor barely saw (black caps) as circles
                                  # in the intensity image over noise and unassigned pixels
 

@@ -124,6 +124,10 @@ class AreaCircle(Stage):
         """Beyond the paper: a level region without a circle that is too large for one product top
         is split at seams (the rule of ``seam_min_span``, parts at least ``rect_min_side_m``) when
         every part is then a rectangular product top (carton products pressed together in a pack)."""
+        product_seam_split_rect: bool = False
+        """Beyond the paper: ``product_seam_split`` is also tried on regions that already pass as one
+        rectangular product top (two or four carton products merged across a seam look like one
+        larger carton)."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
         """Beyond the paper: a small region without a circle is still a product top when it is a
         filled rectangle (a carton's top in a shrink-wrapped pack) with sides of at least this..."""
@@ -271,6 +275,9 @@ class AreaCircle(Stage):
                         regions, int(regions.ids[i]), (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z),
                         p.rect_max_aspect, p.rect_min_fill):
                     labels[i] = PRODUCT_TOP  # a carton product's square top (shrink-wrapped packs)
+                    if p.product_seam_split_rect and p.seam_min_span > 0 and \
+                            regions.area_m2[i] >= 2 * p.rect_min_side_m ** 2:
+                        product_parts.append(i)  # ... or several pressed together, split where seams show
                 elif p.product_seam_split and p.seam_min_span > 0 and \
                         regions.area_m2[i] >= 2 * p.rect_min_side_m ** 2:
                     product_parts.append(i)

@@ -160,29 +160,66 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
     best: tuple[int, float, np.ndarray, np.ndarray] | None = None  # (k, weakest seam, axis, cuts)
     turns = np.radians(np.arange(-rule.max_turn_deg, rule.max_turn_deg + 1e-9, _TURN_STEP_DEG))
     du, dv = s.fu - s.centre[0], s.fv - s.centre[1]
-    t, t_v = np.empty(du.size), np.empty(du.size)  # buffers reused per turn: positions, their v term
     for which, extent in enumerate(s.extents):
         k_max = int(min(rule.max_parts, extent // max(min_side_px, 1e-9)))  # tiny sides: max_parts
         if k_max < 2 or (best is not None and k_max < best[0]):
             continue  # (no split of this axis could beat the one found)
-        for turn in turns:
-            axis = s.axis(which, turn)
-            np.add(np.multiply(du, axis[0], out=t), np.multiply(dv, axis[1], out=t_v), out=t)
-            t0 = float(t.min())
-            bins = _round_in_place(np.subtract(t, t0, out=t))  # round(t - t0)
-            count = np.bincount(bins)
-            frac = np.bincount(bins[seam_px], minlength=count.size) / np.maximum(count, 1)
-            frac[count < 0.5 * count.max()] = 0.0
+        # every turn at once: row r holds the band profile of the axis turned by turns[r]
+        axes = np.array([s.axis(which, turn) for turn in turns])
+        t = np.multiply(du[None, :], axes[:, :1])
+        t += np.multiply(dv[None, :], axes[:, 1:])
+        t0 = t.min(axis=1)
+        bins = _round_in_place(np.subtract(t, t0[:, None], out=t))  # round(t - t0)
+        size = bins.max(axis=1) + 1
+        width = int(size.max())
+        bins += (np.arange(len(turns)) * width)[:, None]
+        count = np.bincount(bins.ravel(), minlength=len(turns) * width).reshape(len(turns), width)
+        seam = np.bincount(bins[:, seam_px].ravel(), minlength=len(turns) * width).reshape(len(turns), width)
+        frac = seam / np.maximum(count, 1)
+        frac[count < 0.5 * count.max(axis=1, keepdims=True)] = 0.0
+        found = {k: _equal_cuts_all(frac, size, k, extent, -t0, rule.min_span) for k in range(2, k_max + 1)}
+        for r, turn in enumerate(turns):  # the order of the turn-by-turn search: same choice
             for k in range(k_max, 1, -1):
                 if best is not None and k < best[0]:
                     break
-                cuts = _equal_cuts(frac, k, extent, -t0, rule.min_span)
-                if cuts is not None:
-                    weakest = float(frac[cuts].min())
-                    if best is None or k > best[0] or weakest > best[1]:
-                        best = (k, weakest, axis, cuts.astype(np.float64) + t0)
+                cuts, weakest = found[k]
+                if cuts[r] is not None:
+                    if best is None or k > best[0] or weakest[r] > best[1]:
+                        best = (k, float(weakest[r]), s.axis(which, turn), cuts[r].astype(np.float64) + t0[r])
                     break
     return None if best is None else (best[2], best[3])
+
+
+def _equal_cuts_all(frac: np.ndarray, size: np.ndarray, k: int, extent: float, centre_bin: np.ndarray,
+                    min_span: float) -> tuple[list[np.ndarray | None], np.ndarray]:
+    """:func:`_equal_cuts` of every row of ``frac`` (profiles of ``size[r]`` bins each, centre
+    bin ``centre_bin[r]``) at once: per row the cut bins or None, and the weakest cut's
+    evidence."""
+    rows = np.arange(frac.shape[0])
+    ok = np.ones(frac.shape[0], bool)
+    cut_bins, strength = [], []
+    for j in range(1, k):
+        centre = centre_bin + (j / k - 0.5) * extent
+        lo = np.maximum(0, np.floor(centre - _CUT_WINDOW * extent)).astype(np.int64)
+        hi = np.minimum(size, np.ceil(centre + _CUT_WINDOW * extent) + 1).astype(np.int64)
+        n = hi - lo
+        ok &= n > 0
+        span = max(1, int(n.max()))
+        idx = lo[:, None] + np.arange(span)[None, :]
+        inside = np.arange(span)[None, :] < n[:, None]
+        window = frac[rows[:, None], np.minimum(idx, frac.shape[1] - 1)]
+        cut = lo + np.where(inside, window, -np.inf).argmax(axis=1)
+        ranked = np.sort(np.where(inside, window, np.inf), axis=1)
+        m = np.maximum(n, 1)
+        median = np.where(m % 2 == 1, ranked[rows, m // 2],
+                          (ranked[rows, np.maximum(m // 2 - 1, 0)] + ranked[rows, m // 2]) / 2)
+        value = frac[rows, np.minimum(cut, frac.shape[1] - 1)]
+        ok &= ~((value < min_span) | (value < median + _SEAM_PROMINENCE))
+        cut_bins.append(cut)
+        strength.append(value)
+    cuts = np.stack(cut_bins, axis=1)
+    weakest = np.stack(strength, axis=1).min(axis=1)
+    return [cuts[r] if ok[r] else None for r in rows.tolist()], weakest
 
 
 def _round_in_place(x: np.ndarray) -> np.ndarray:

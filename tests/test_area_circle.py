@@ -266,6 +266,38 @@ def test_pressed_carton_products_in_one_region_are_split_into_product_tops():
         assert best > 0.8
 
 
+
+def test_two_carton_products_passing_as_one_rectangle_are_split():
+    """Beyond the paper: two 60 x 60 mm carton tops merged across their seam make one 120 x 60 mm
+    region, which already passes as one rectangular product top (aspect 2); with
+    product_seam_split_rect it is tried at seams too and becomes the two products."""
+    tops = [sb.BoxTop(j * 0.06 - 0.03, 0.0, 0.06, 0.06, 0.3) for j in range(2)]
+    scene = sb.Scene(boxes=tops)
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)
+    points = cap.points.copy()
+    seam = (cv2.morphologyEx(truth.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((2, 2), np.uint8)) > 0) & \
+        (cv2.erode((truth > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
+    points[seam] = np.nan  # the sensor loses the thin gap between the products
+    cap = Capture(intensity=cap.intensity, points=points, camera=cap.camera)
+    regions = Regions.from_labels(np.where(truth > 0, 1, 2).astype(np.int32), cap)
+    params = dict(seam_min_span=0.8, product_seam_split=True)
+    off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
+    assert list(off.labels).count("product_top") == 1  # one rectangle: left alone
+    on = AreaCircle(AreaCircle.Params(**params, product_seam_split_rect=True)).classify(cap, regions)
+    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    assert len(tops_found) == 2
+    for t in (1, 2):
+        best = max(((on.regions.labels == r) & (truth == t)).sum() / ((on.regions.labels == r) | (truth == t)).sum()
+                   for r in tops_found)
+        assert best > 0.85
+    # a single carton top of the same size has no seam and stays one product top
+    one = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.12, 0.06, 0.3)])
+    cap1 = sb.render(one, CAM)
+    regions1 = Regions.from_labels(np.where(sb.label_image(one, CAM) > 0, 1, 2).astype(np.int32), cap1)
+    single = AreaCircle(AreaCircle.Params(**params, product_seam_split_rect=True)).classify(cap1, regions1)
+    assert list(single.labels).count("product_top") == 1
+
 def _border_fractions_per_region(cap, regions, ring_m, step_m, min_ring_px, noise_k):
     """Reference: each region's ring by its own elliptic dilation, its noise from np.median."""
     import cv2
