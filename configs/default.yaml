@@ -55,6 +55,7 @@ routes:
         fragment_max_rel: 0.35   # beyond the paper: tops closer than 0.35 x the spacing are pieces of one top
         row_gap_split: true      # beyond the paper: cut between lattice rows whose crossing edges are all
                                  # longer (a gap of a few mm between packs, inside the 5% / 4 mm tolerance)
+        bridge_split: true       # ... and at a lone edge between two parts, shifted or lengthened (packs misaligned)
     pose: {plugin: plane_ransac}
   noise: drop                    # small regions without a circle (film fragments)
   support: drop                  # floor and pallet deck: never offered as items

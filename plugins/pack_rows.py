@@ -123,8 +123,65 @@ def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, 
     return None if best is None else best[1]
 
 
+def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, min_part: int,
+                    min_shift_m: float) -> np.ndarray | None:
+    """Bool side per node of the strongest bridge cut of one pack, or None.
+
+    A bridge is an edge whose removal disconnects the pack. Two packs misaligned by a fraction
+    of a product often touch through one pair of products only: rows do not run through both,
+    so :func:`best_row_cut` sees no boundary, but the one edge is turned off the lattice axes by
+    the misalignment (or lengthened by the gap). A bridge with at least ``min_part`` nodes each
+    side is cut when its sideways shift from its lattice axis exceeds ``min_shift_m``, or its
+    length exceeds the median of its axis's other edges by ``min_gap_m``, each by ``z``
+    standard deviations of the pack's own edges as well (one edge: no standard error).
+
+    Parameters
+    ----------
+    xy, pairs, min_gap_m, z, min_part : as in :func:`best_row_cut`.
+    min_shift_m : smallest sideways shift, metres.
+    """
+    import networkx as nx
+
+    if len(pairs) < 3 or len(xy) < 2 * min_part:
+        return None
+    graph = nx.Graph()
+    graph.add_nodes_from(range(len(xy)))
+    graph.add_edges_from(map(tuple, pairs.tolist()))
+    bridges = {frozenset(e) for e in nx.bridges(graph)}
+    if not bridges:
+        return None
+    vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
+    u = np.array([np.cos(lattice_angle(vec)), np.sin(lattice_angle(vec))])
+    a, b = vec @ u, vec @ np.array([-u[1], u[0]])
+    second = np.abs(b) > np.abs(a)  # edges of the second lattice axis
+    length = np.where(second, np.abs(b), np.abs(a))
+    shift = np.where(second, np.abs(a), np.abs(b))
+    is_bridge = np.array([frozenset(e) in bridges for e in pairs.tolist()])
+    best: tuple[float, np.ndarray] | None = None
+    for k in np.flatnonzero(is_bridge):
+        other = ~is_bridge & (second == second[k])
+        if other.sum() < 2:
+            continue
+        ref_len, ref_shift = float(np.median(length[other])), float(np.median(shift[other]))
+        sig_len = max(1.4826 * float(np.median(np.abs(length[other] - ref_len))), _MIN_SIGMA_M)
+        sig_shift = max(1.4826 * float(np.median(np.abs(shift[other] - ref_shift))), _MIN_SIGMA_M)
+        score = max((length[k] - ref_len) / max(min_gap_m, z * sig_len),
+                    (shift[k] - ref_shift) / max(min_shift_m, z * sig_shift))
+        if score < 1.0 or (best is not None and score <= best[0]):
+            continue
+        graph.remove_edge(*pairs[k].tolist())
+        side_nodes = nx.node_connected_component(graph, int(pairs[k, 0]))
+        graph.add_edge(*pairs[k].tolist())
+        side = np.zeros(len(xy), dtype=bool)
+        side[list(side_nodes)] = True
+        if min(side.sum(), (~side).sum()) >= min_part:
+            best = (score, side)
+    return None if best is None else best[1]
+
+
 def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float,
-                  min_part: int = 2, min_shift_m: float | None = None) -> np.ndarray:
+                  min_part: int = 2, min_shift_m: float | None = None, bridges: bool = False,
+                  bridge_min_part: int = 3) -> np.ndarray:
     """Part index per node after cutting a pack at every row gap, recursively.
 
     Parameters
@@ -133,6 +190,7 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
     normal : (3,) unit pack plane normal.
     pairs : (E, 2) local node indices (0..K-1) of the pack's kept edges.
     min_gap_m, z, min_part, min_shift_m : see :func:`best_row_cut`.
+    bridges : also cut at bridges (:func:`best_bridge_cut`) with ``bridge_min_part`` nodes each side.
 
     Returns
     -------
@@ -150,6 +208,9 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
         local[nodes] = np.arange(len(nodes))
         inside = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0) if len(pairs) else np.zeros(0, bool)
         side = best_row_cut(xy[nodes], local[pairs[inside]], min_gap_m, z, min_part, min_shift_m)
+        if side is None and bridges:
+            side = best_bridge_cut(xy[nodes], local[pairs[inside]], min_gap_m, z, bridge_min_part,
+                                   min_gap_m if min_shift_m is None else min_shift_m)
         if side is None:
             continue
         labels[nodes[side]] = next_label

@@ -347,6 +347,10 @@ class SurfaceGraphGrouper(Stage):
         """``row_gap_split``: smallest median sideways shift of the edges across a row boundary
         (two packs misaligned by that much), metres; above the ~4 mm by which the centres of one
         column of shiny lids can be biased together."""
+        bridge_split: bool = False
+        """``row_gap_split`` also cuts a pack at a bridge (the one edge between two parts of at least
+        ``min_pack_products`` tops) that is shifted sideways or lengthened like a row gap: two packs
+        misaligned so that only one pair of their products touch (:func:`plugins.pack_rows.best_bridge_cut`)."""
         row_gap_z: float = Field(default=4.0, ge=0.0, le=100.0)
         """``row_gap_split``: required excess in standard errors of the pack's own edge noise."""
 
@@ -522,7 +526,8 @@ class SurfaceGraphGrouper(Stage):
             local = np.full(len(centres), -1, dtype=np.int64)
             local[split.nodes] = np.arange(len(split.nodes))
             parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], p.row_gap_min_m,
-                                  p.row_gap_z, min_shift_m=p.row_shift_min_m)
+                                  p.row_gap_z, min_shift_m=p.row_shift_min_m, bridges=p.bridge_split,
+                                  bridge_min_part=max(2, p.min_pack_products))
             if parts.max() == 0:
                 out.append(split)
                 continue

@@ -6,7 +6,7 @@ import numpy as np
 import scene_builder as sb
 
 from framework.types import Regions
-from plugins.pack_rows import best_row_cut, lattice_angle, row_gap_split, rows_along
+from plugins.pack_rows import best_bridge_cut, best_row_cut, lattice_angle, row_gap_split, rows_along
 from plugins.surface_graph import SurfaceGraphGrouper, link_pairs
 
 CAN_S = 0.066
@@ -91,6 +91,38 @@ def test_two_packs_misaligned_by_10mm_are_cut_by_the_sideways_shift():
     side = best_row_cut(c[:, :2], pairs, 0.003, 4.0, 2, min_shift_m=0.005)
     assert side is not None and side.tolist() == [False] * 9 + [True] * 9
 
+
+
+def test_two_packs_touching_through_one_pair_of_products_are_cut_at_the_bridge():
+    """Pack b stands 1 mm beside pack a but 20 mm higher: only a's top-right and b's
+    bottom-left product are neighbours (an edge 4 % longer, inside the median cut), rows do not
+    run through both packs, and the one edge between them is turned 17 deg off the lattice."""
+    a = grid(0.0, 2, 3, CAN_S)
+    b = grid(3 * CAN_S + 0.001, 2, 3, CAN_S, y0=CAN_S + 0.020)
+    c = jitter(np.concatenate([a, b]), 0.0004, seed=4)
+    pairs = lattice_edges(c, CAN_S)
+    across = [(i, j) for i, j in pairs.tolist() if (i < 6) != (j < 6)]
+    assert len(across) == 1  # one bridge, inside the 4 mm floor of the median cut
+    assert np.linalg.norm(c[across[0][1]] - c[across[0][0]]) - CAN_S < 0.004
+    assert row_gap_split(c, UP, pairs, 0.003, 4.0, min_shift_m=0.005).max() == 0  # rows see nothing
+    parts = row_gap_split(c, UP, pairs, 0.003, 4.0, min_shift_m=0.005, bridges=True)
+    assert parts[:6].tolist() == [parts[0]] * 6 and parts[6:].tolist() == [parts[6]] * 6 and parts[0] != parts[6]
+    # a part smaller than bridge_min_part is never cut off
+    assert best_bridge_cut(c[:, :2], pairs, 0.003, 4.0, 7, 0.005) is None
+
+
+def test_a_pack_missing_products_is_never_cut_at_its_bridges():
+    """A 4 x 3 pack without three of its middle row's products is a tree (every edge a bridge,
+    most with two or more products each side); centroid noise of 1 mm never makes a bridge look
+    like a gap or a shift."""
+    import networkx as nx
+
+    for seed in range(20):
+        c = jitter(np.delete(grid(0.0, 3, 4, CAN_S), [5, 6, 7], axis=0), 0.001, seed=seed)
+        pairs = lattice_edges(c, CAN_S)
+        assert len(list(nx.bridges(nx.Graph(pairs.tolist())))) == len(pairs) == 8
+        assert best_bridge_cut(c[:, :2], pairs, 0.003, 4.0, 2, 0.005) is None, seed
+        assert row_gap_split(c, UP, pairs, 0.003, 4.0, min_shift_m=0.005, bridges=True).max() == 0, seed
 
 def test_surface_graph_splits_rendered_packs_only_with_the_rule():
     cam = sb.camera(480, 320, fx=500.0)
