@@ -52,6 +52,7 @@ routes:
         min_pack_products: 3     # fewer linked tops are film or a broken pack, not a pickable pack
         lattice_prior: true      # beyond the paper: split a pack whose lattice is a whole multiple
                                  # of the lattice other packs of its spacing show (packs pressed together)
+        lattice_min_support: 2   # ... shown by two packs at least (one pack seen in part is no pack size)
         fragment_max_rel: 0.35   # beyond the paper: tops closer than 0.35 x the spacing are pieces of one top
         row_gap_split: true      # beyond the paper: cut between lattice rows whose crossing edges are all
                                  # longer (a gap of a few mm between packs, inside the 5% / 4 mm tolerance)
