@@ -347,6 +347,10 @@ class SurfaceGraphGrouper(Stage):
         """``row_gap_split``: smallest median sideways shift of the edges across a row boundary
         (two packs misaligned by that much), metres; above the ~4 mm by which the centres of one
         column of shiny lids can be biased together."""
+        drop_interlopers: bool = False
+        """Beyond the paper: a top that the median cut leaves alone although it had candidate edges
+        (a piece of film or of the gap between rolls, between the products) is set aside and the
+        layer linked again without it, so its neighbours' edges are no longer shortcuts of it."""
         bridge_split: bool = False
         """``row_gap_split`` also cuts a pack at a bridge (the one edge between two parts of at least
         ``min_pack_products`` tops) that is shifted sideways or lengthened like a row gap: two packs
@@ -393,32 +397,33 @@ class SurfaceGraphGrouper(Stage):
         cut_edges: list[np.ndarray] = []
         packs: list[tuple[PackSplit, float, np.ndarray]] = []
         for nodes, plane_n in layers:
-            lp, ll = _sub_edges(nodes, pairs, lengths)
-            if p.neighbour_rule == "lattice":
-                cand = lattice_neighbour_mask(centres, lp, ll, p.lattice_beta)
-                lp, ll = lp[cand], ll[cand]
-                fam = direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, p.direction_tol_deg)
-                cand = np.zeros(len(lp), dtype=bool)
-                for f in np.unique(fam):  # the nearest-neighbour rule within each direction
-                    sel = fam == f
-                    cand[sel] = near_neighbour_mask(n, lp[sel], ll[sel], p.neighbour_factor)
-            else:
-                cand = near_neighbour_mask(n, lp, ll, p.neighbour_factor)
-            lp, ll = lp[cand], ll[cand]
+            lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
+            splits = self._layer_splits(nodes, lp, ll, centres, plane_n)
+            lone = np.array([s.nodes[0] for s in splits if len(s.nodes) == 1], dtype=np.int64)
+            lone = lone[np.isin(lone, lp)] if p.drop_interlopers else lone[:0]
+            if lone.size:
+                # a top left alone by the median cut, though it had candidate edges, sits between
+                # products (film, a gap between rolls): it made their own edges look like
+                # shortcuts or beyond their nearest-neighbour distance; the layer is linked again
+                # without it, and it stays a product of its own
+                touching = np.isin(lp, lone).any(axis=1)
+                cut_edges.append(lp[touching])
+                rest = nodes[~np.isin(nodes, lone)]
+                lp, ll = self._candidate_edges(rest, pairs, lengths, centres, plane_n)
+                nan = float("nan")
+                splits = self._layer_splits(rest, lp, ll, centres, plane_n) + \
+                    [PackSplit(np.array([k]), np.zeros(0, dtype=np.int64), nan, nan) for k in lone.tolist()]
             layer_spacing = float(np.median(ll)) if len(ll) else float("nan")
             kept = np.zeros(len(lp), dtype=bool)
-            fam = (direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, p.direction_tol_deg)
-                   if p.median_by_direction else np.zeros(len(lp), dtype=np.int64))
-            for comp in components(nodes, lp):
-                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, plane_n):
-                    kept[split.edges] = True
-                    if len(split.nodes) < p.min_pack_products:
-                        continue
-                    packs.append((split, layer_spacing, plane_n))
-                    groups.append(self._make_group(split, ids, centres, areas, lp, ll, layer_spacing, plane_n,
-                                                   members))
-                    medians.append(split.median_m)
-                    tolerances.append(split.tolerance_m)
+            for split in splits:
+                kept[split.edges] = True
+                if len(split.nodes) < p.min_pack_products:
+                    continue
+                packs.append((split, layer_spacing, plane_n))
+                groups.append(self._make_group(split, ids, centres, areas, lp, ll, layer_spacing, plane_n,
+                                               members))
+                medians.append(split.median_m)
+                tolerances.append(split.tolerance_m)
             kept_edges.append(lp[kept])
             cut_edges.append(lp[~kept])
         if p.lattice_prior and len(groups) > 1:
@@ -442,6 +447,32 @@ class SurfaceGraphGrouper(Stage):
         return Grouping(groups=tuple(groups), debug=debug)
 
     # -- steps, overridable ------------------------------------------------------------------
+    def _candidate_edges(self, nodes: np.ndarray, pairs: np.ndarray, lengths: np.ndarray, centres: np.ndarray,
+                         plane_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate edges (pairs, lengths) among ``nodes`` of one layer (step 3)."""
+        p = self.params
+        n = len(centres)
+        lp, ll = _sub_edges(nodes, pairs, lengths)
+        if p.neighbour_rule == "lattice":
+            cand = lattice_neighbour_mask(centres, lp, ll, p.lattice_beta)
+            lp, ll = lp[cand], ll[cand]
+            fam = direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, p.direction_tol_deg)
+            cand = np.zeros(len(lp), dtype=bool)
+            for f in np.unique(fam):  # the nearest-neighbour rule within each direction
+                sel = fam == f
+                cand[sel] = near_neighbour_mask(n, lp[sel], ll[sel], p.neighbour_factor)
+        else:
+            cand = near_neighbour_mask(n, lp, ll, p.neighbour_factor)
+        return lp[cand], ll[cand]
+
+    def _layer_splits(self, nodes: np.ndarray, lp: np.ndarray, ll: np.ndarray, centres: np.ndarray,
+                      plane_n: np.ndarray) -> list[PackSplit]:
+        """Packs of one layer's candidate graph: median cut, then row splits (steps 4-5)."""
+        fam = (direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, self.params.direction_tol_deg)
+               if self.params.median_by_direction else np.zeros(len(lp), dtype=np.int64))
+        return [split for comp in components(nodes, lp)
+                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, plane_n)]
+
     def split_layers(self, comp: np.ndarray, centres: np.ndarray, normals: np.ndarray, pairs: np.ndarray,
                      rng: np.random.Generator) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
         """Planes of one linked component: ([(layer nodes, plane normal), ...], dropped nodes).

@@ -270,3 +270,22 @@ def test_pieces_of_one_top_become_one_product_of_the_pack():
     np.testing.assert_allclose(g.info["centres_m"][k6], true_centre, atol=1e-5)  # area weights: z^2 px
     np.testing.assert_allclose(g.info["centres_m"][k99], g.info["centres_m"][k6])
     assert g.info["spacing_m"] == pytest.approx(CAN_S, abs=0.001)
+
+
+def test_a_top_between_the_products_does_not_cut_their_edges():
+    """A small top in the gap between four rolls of a 2 x 4 pack (film, the rolls' gap seen as a
+    disc) shortcuts the two edges across the middle, so the lattice rule drops them and the
+    median cut then leaves it alone: the pack fell into two halves. With drop_interlopers the
+    layer is linked again without it."""
+    rolls = sb.pack(0.0, 0.0, 2, 4, 0.117, 0.05, 0.30)
+    between = [sb.Disc(0.0, 0.0, 0.012, 0.30)]
+    params = dict(link_distance_m=0.15, neighbour_rule="lattice", median_by_direction=True, tolerance_rel=0.05)
+    out, _ = run(rolls + between, **params)
+    assert sorted(len(g.region_ids) for g in out.groups) == [1, 4, 4]
+    out, _ = run(rolls + between, drop_interlopers=True, **params)
+    assert sorted(len(g.region_ids) for g in out.groups) == [1, 8]
+    assert out.groups[0].info["spacing_m"] == pytest.approx(0.117, abs=0.002)
+    out, _ = run(rolls + between, drop_interlopers=True, min_pack_products=3, **params)
+    assert [len(g.region_ids) for g in out.groups] == [8]
+    out, _ = run(rolls, drop_interlopers=True, **params)  # nothing between: the same one pack
+    assert [len(g.region_ids) for g in out.groups] == [8]
