@@ -72,9 +72,11 @@ class WatershedEdges(Stage):
         """Width of the local-mean window; the curvature is the surface's distance from that mean."""
         crease_depth_m: float = Field(default=0.001, gt=0.0, le=0.05)
         """Deviation from the local mean surface at which a crease or groove is certain (c = 1)."""
-        crease_noise_k: float = Field(default=3.0, ge=0.0, le=100.0)
+        crease_noise_k: float = Field(default=4.0, ge=0.0, le=100.0)
         """The certainty scale is at least this many robust standard deviations of the deviation
-        measured in the capture, so sensor noise alone does not reach c = 1."""
+        measured in the capture, so sensor noise alone does not reach c = 1. The noise of a
+        consumer RGB-D sensor is spatially correlated (its tails are heavier than a normal's):
+        3 left box tops in pieces there; 4 measured best on both sensor profiles."""
         depth_step_m: float = Field(default=0.01, gt=0.0, le=1.0)
         """Minimum depth difference between neighbouring valid pixels that is a discontinuity."""
         step_noise_k: float = Field(default=8.0, ge=0.0, le=100.0)
