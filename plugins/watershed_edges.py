@@ -82,6 +82,12 @@ class WatershedEdges(Stage):
         step_noise_k: float = Field(default=8.0, ge=0.0, le=100.0)
         """A step must also exceed this many robust standard deviations of the neighbour depth
         differences measured in the capture (adapts to the sensor's noise)."""
+        step_span_px: int = Field(default=4, ge=1, le=5)
+        """Beyond the paper: depth steps are also sought between pixels up to this many apart
+        (each span at ``span x depth_step_m`` and its own noise), so an edge the sensor smoothed
+        into a ramp (consumer RGB-D flying pixels) still bounds its surface; 1 = neighbours only.
+        Only on a noisy capture (neighbour threshold above twice ``depth_step_m``); the marked
+        band then reaches up to ``span - 1`` pixels into the faces beside the ramp."""
         marker_edge_max: float = Field(default=0.2, gt=0.0, lt=1.0)
         """Edge value below which a pixel may be a surface interior (a watershed seed)."""
         bridge_window_m: float = Field(default=0.01, gt=0.0, le=0.1)
@@ -142,7 +148,7 @@ class WatershedEdges(Stage):
             l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
             l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
             z = capture.points[..., 2]
-            step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, planes[2])
+            step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, planes[2], p.step_span_px)
             span = p.hole_max_span_steps * thr if p.hole_max_span_steps > 0 else np.inf
             holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px), z, span)
             if p.bridge_min_valid_frac < 1.0:
@@ -365,9 +371,22 @@ def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
     return depth_steps_and_threshold(z, valid, step_m, noise_k, filled)[0]
 
 
+_SPAN_NOISE_RATIO = 2.0
+"""Long-span depth steps apply when the neighbour threshold exceeds this times ``depth_step_m``."""
+
+
 def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
-                              filled: np.ndarray | None = None) -> tuple[np.ndarray, float]:
-    """:func:`depth_steps` and the step it used, ``max(step_m, noise_k * sigma)`` metres."""
+                              filled: np.ndarray | None = None, span_px: int = 1) -> tuple[np.ndarray, float]:
+    """:func:`depth_steps` and the step it used between neighbours, ``max(step_m, noise_k * sigma)``
+    metres.
+
+    With ``span_px`` > 1 and a noise-raised neighbour threshold (above twice ``step_m``: measured
+    1.0-1.7 cm on the structured-light benchmark, 5.7-12.4 cm on consumer RGB-D), pixels ``k``
+    apart (``k`` = 2..``span_px``, both valid) whose depths differ by more than
+    ``max(k * step_m, noise_k * sigma_k)`` (``sigma_k`` of the differences ``k`` apart) are a step
+    too, with every pixel between them: a noisy sensor that smooths an item's edge into a ramp of
+    intermediate depths (consumer RGB-D) has no single neighbour step above its noise there.
+    """
     zf = np.where(valid, z, 0).astype(np.float32) if filled is None else filled
     dzu = np.subtract(zf[:, 1:], zf[:, :-1])
     np.abs(dzu, out=dzu)
@@ -383,6 +402,24 @@ def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, n
     out[:, :-1] |= su
     out[1:, :] |= sv
     out[:-1, :] |= sv
+    # a ramp is missed where the noise raised the neighbour threshold far above ``step_m``: with a
+    # quiet sensor a ramp steeper than ``step_m`` per pixel is a neighbour step already, and the
+    # long spans would only mark steep faces (bottle shoulders) as steps
+    for k in range(2, span_px + 1 if thr > _SPAN_NOISE_RATIO * step_m else 2):
+        for axis in (1, 0):
+            n = zf.shape[axis]
+            if n <= k:
+                continue
+            a, b = (np.s_[:, k:], np.s_[:, :-k]) if axis == 1 else (np.s_[k:, :], np.s_[:-k, :])
+            dz = np.abs(np.subtract(zf[a], zf[b]))
+            pair = valid[a] & valid[b]
+            thr_k = max(k * step_m, noise_k * robust_sigma(dz, pair))
+            far = pair & (dz > thr_k)
+            for o in range(k + 1):  # the two ends and the ramp between them
+                if axis == 1:
+                    out[:, o:n - k + o] |= far
+                else:
+                    out[o:n - k + o, :] |= far
     return out, thr
 
 

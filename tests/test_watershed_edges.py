@@ -272,3 +272,38 @@ def test_hole_span_rule_separates_a_box_from_the_floor_across_dropouts():
     box_label = np.bincount(regions.labels[truth == 1]).argmax()
     floor_px = (truth == 0) & np.isfinite(pts[..., 2])
     assert box_label > 0 and (regions.labels[floor_px] == box_label).mean() < 0.01
+
+
+def _ramped_box(noise_m: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Depth (m) of a 0.4 m tall box top over a floor at 1.8 m whose edges a sensor smoothed into
+    5-pixel ramps (8 cm per pixel), with white noise; and the box-top mask."""
+    h, w = 120, 160
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    dist = np.minimum.reduce([u - 40.0, 119.0 - u, v - 30.0, 89.0 - v])  # inside the top: >= 0
+    rise = np.clip((dist + 1.0) / 5.0, 0.0, 1.0)  # 0 on the floor, 1 on the top, 5 px between
+    z = 1.8 - 0.4 * rise + np.random.default_rng(seed).normal(0.0, noise_m, (h, w))
+    return z.astype(np.float32), rise >= 1.0
+
+
+def _top_reaches_floor(steps: np.ndarray, top: np.ndarray) -> bool:
+    import cv2
+
+    _, lab = cv2.connectedComponents((~steps).astype(np.uint8), connectivity=4)
+    inner = np.unique(lab[top & ~steps])
+    return bool(np.isin(lab[0, 0], inner))
+
+
+def test_long_span_steps_close_a_ramped_edge_on_a_noisy_sensor():
+    """Beyond the paper: with 8 mm noise the neighbour threshold (8 sigma, ~9 cm) is above the
+    ramp's 8 cm per pixel, so the box top leaks into the floor; spans of up to 4 pixels find the
+    ramp (32 cm over 4 pixels) and close the outline. A quiet sensor is left as it was."""
+    z, top = _ramped_box(0.008)
+    valid = np.ones(z.shape, bool)
+    one, thr = we.depth_steps_and_threshold(z, valid, 0.01, 8.0)
+    assert thr > 0.08 and _top_reaches_floor(one, top)
+    four, thr4 = we.depth_steps_and_threshold(z, valid, 0.01, 8.0, span_px=4)
+    assert thr4 == thr and not _top_reaches_floor(four, top)
+    assert four[top].mean() < 0.25  # the face keeps its interior (a band up to 4 px wide is marked)
+    quiet, _ = _ramped_box(0.0005)
+    np.testing.assert_array_equal(we.depth_steps_and_threshold(quiet, valid, 0.01, 8.0)[0],
+                                  we.depth_steps_and_threshold(quiet, valid, 0.01, 8.0, span_px=4)[0])
