@@ -70,6 +70,8 @@ from framework.types import Capture, Group, Grouping, Regions
 from plugins.pack_rows import plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
+_MAX_INTERLOPERS = 8
+"""Most tops ``drop_interlopers`` sets aside in one layer (each costs one more linking pass)."""
 """A direction family needs this fraction of a component's edges (and 3) for its own median;
 a few odd-direction edges (e.g. one diagonal link between misaligned packs) use the common one."""
 
@@ -349,8 +351,9 @@ class SurfaceGraphGrouper(Stage):
         column of shiny lids can be biased together."""
         drop_interlopers: bool = False
         """Beyond the paper: a top that the median cut leaves alone although it had candidate edges
-        (a piece of film or of the gap between rolls, between the products) is set aside and the
-        layer linked again without it, so its neighbours' edges are no longer shortcuts of it."""
+        to two or more tops (a piece of film or of the gap between rolls, between the products) is
+        set aside and the layer linked again without it, so its neighbours' edges are no longer
+        shortcuts of it; repeated for the next such top (at most 8 per layer)."""
         bridge_split: bool = False
         """``row_gap_split`` also cuts a pack at a bridge (the one edge between two parts of at least
         ``min_pack_products`` tops) that is shifted sideways or lengthened like a row gap: two packs
@@ -399,20 +402,25 @@ class SurfaceGraphGrouper(Stage):
         for nodes, plane_n in layers:
             lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
             splits = self._layer_splits(nodes, lp, ll, centres, plane_n)
-            lone = np.array([s.nodes[0] for s in splits if len(s.nodes) == 1], dtype=np.int64)
-            lone = lone[np.isin(lone, lp)] if p.drop_interlopers else lone[:0]
-            if lone.size:
-                # a top left alone by the median cut, though it had candidate edges, sits between
-                # products (film, a gap between rolls): it made their own edges look like
-                # shortcuts or beyond their nearest-neighbour distance; the layer is linked again
-                # without it, and it stays a product of its own
-                touching = np.isin(lp, lone).any(axis=1)
-                cut_edges.append(lp[touching])
-                rest = nodes[~np.isin(nodes, lone)]
-                lp, ll = self._candidate_edges(rest, pairs, lengths, centres, plane_n)
-                nan = float("nan")
-                splits = self._layer_splits(rest, lp, ll, centres, plane_n) + \
-                    [PackSplit(np.array([k]), np.zeros(0, dtype=np.int64), nan, nan) for k in lone.tolist()]
+            set_aside: list[int] = []
+            while p.drop_interlopers and len(set_aside) < _MAX_INTERLOPERS:
+                # a top left alone by the median cut with candidate edges to two or more tops sits
+                # between products (film, the gap between rolls): it made their own edges look
+                # like shortcuts or beyond their nearest-neighbour distance. The one with the most
+                # such edges is set aside (it stays a product of its own) and the layer is linked
+                # again without it, until no such top is left
+                lone = np.array([s.nodes[0] for s in splits if len(s.nodes) == 1], dtype=np.int64)
+                degree = np.array([int((lp == k).any(axis=1).sum()) for k in lone.tolist()], dtype=np.int64)
+                if not lone.size or degree.max() < 2:
+                    break
+                hub = int(lone[int(np.argmax(degree))])
+                cut_edges.append(lp[(lp == hub).any(axis=1)])
+                set_aside.append(hub)
+                nodes = nodes[nodes != hub]
+                lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
+                splits = self._layer_splits(nodes, lp, ll, centres, plane_n)
+            nan = float("nan")
+            splits += [PackSplit(np.array([k]), np.zeros(0, dtype=np.int64), nan, nan) for k in set_aside]
             layer_spacing = float(np.median(ll)) if len(ll) else float("nan")
             kept = np.zeros(len(lp), dtype=bool)
             for split in splits:

@@ -289,3 +289,15 @@ def test_a_top_between_the_products_does_not_cut_their_edges():
     assert [len(g.region_ids) for g in out.groups] == [8]
     out, _ = run(rolls, drop_interlopers=True, **params)  # nothing between: the same one pack
     assert [len(g.region_ids) for g in out.groups] == [8]
+
+
+def test_a_top_between_the_products_is_set_aside_even_when_it_isolates_them_all():
+    """A 2 x 3 roll pack without one corner roll and a small top in the gap between the first
+    two columns: every roll is linked to that top only, so the median cut leaves all of them
+    alone. The top with the most candidate edges is set aside first, and the rolls link up."""
+    rolls = sb.pack(0.0, 0.0, 2, 3, 0.117, 0.05, 0.30)[1:]  # no corner roll
+    between = [sb.Disc(-0.0585, 0.0, 0.012, 0.30)]
+    params = dict(link_distance_m=0.15, neighbour_rule="lattice", median_by_direction=True, tolerance_rel=0.05)
+    out, _ = run(rolls + between, drop_interlopers=True, min_pack_products=3, **params)
+    assert [len(g.region_ids) for g in out.groups] == [5]
+    assert out.groups[0].info["spacing_m"] == pytest.approx(0.117, abs=0.002)
