@@ -90,6 +90,9 @@ class AreaCircle(Stage):
         intensity_max_radius_m: float = Field(default=0.04, gt=0.0, le=0.5)
         """Largest radius searched in the intensity image (black caps ~15 mm, can lids ~33 mm;
         the search costs time in proportion to the radius range)."""
+        intensity_min_contrast: float = Field(default=0.05, ge=0.0, le=1.0)
+        """``intensity_circles``: mean intensity step between a circle's disc and the ring around it
+        (intensity in [0, 1]) that makes it a rim rather than texture."""
         circle_dropouts: bool = False
         """Beyond the paper: a region without a circle that borders pixels without depth (a
         specular can lid, a dark cap) is searched again with those pixels as unknown, not as
@@ -203,7 +206,8 @@ class AreaCircle(Stage):
             return split_ids, next_id
         rows, cols = np.nonzero(load.any(axis=1))[0], np.nonzero(load.any(axis=0))[0]
         rule = IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
-                                   max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m))
+                                   max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m),
+                                   min_contrast=p.intensity_min_contrast)
         roi = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
         flat = new_labels.reshape(-1)
         known = circles[np.isfinite(circles[:, 2])]
