@@ -13,6 +13,8 @@ segmenter:
     min_region_area_m2: 0.00015  # smaller regions are dropped
     hole_max_span_steps: 2.0     # beyond the paper: a dropout hole between depths 2 steps apart is a
                                  # boundary, not a speckle to bridge (RGB-D box edges over the floor)
+    dark_bridge_window_m: 0.05   # beyond the paper: over dark pixels, dropouts are bridged in a 5 cm window
+                                 # (a black carton returns depth only in blobs)
 
 classifier:
   plugin: area_circle

@@ -93,6 +93,12 @@ class WatershedEdges(Stage):
         bridge_window_m: float = Field(default=0.01, gt=0.0, le=0.1)
         """Window of the dropout-density test: an invalid pixel is also bridged when this window
         around it is mostly measured on one smooth surface (shiny lids lose half their pixels)."""
+        dark_bridge_window_m: float = Field(default=0.0, ge=0.0, le=0.2)
+        """Beyond the paper, 0 = off: over dark pixels (intensity at most ``dark_max_intensity``)
+        the dropout-density test also runs in this wider window: a black carton loses its depth in
+        blobs wider than speckle."""
+        dark_max_intensity: float = Field(default=0.15, ge=0.0, le=1.0)
+        """Intensity (in [0, 1]) up to which a pixel counts as dark for ``dark_bridge_window_m``."""
         bridge_min_valid_frac: float = Field(default=0.4, ge=0.0, le=1.0)
         """... at least this fraction of the window is valid, and the valid depths in it span less
         than ``depth_step_m``; 1 disables the test."""
@@ -155,6 +161,14 @@ class WatershedEdges(Stage):
                 holes |= dense_dropouts(capture.points[..., 2], valid,
                                         odd_at_least_1(metres_to_px(p.bridge_window_m, fp, limit_px)),
                                         p.bridge_min_valid_frac, p.depth_step_m)
+            if p.dark_bridge_window_m > 0 and p.bridge_min_valid_frac < 1.0:
+                # a black face loses its depth in blobs wider than the speckle window: over dark
+                # pixels only, the same test in a wider window
+                dark = capture.intensity <= p.dark_max_intensity
+                if dark.any():
+                    holes |= dark & dense_dropouts(capture.points[..., 2], valid,
+                                                   odd_at_least_1(metres_to_px(p.dark_bridge_window_m, fp, limit_px)),
+                                                   p.bridge_min_valid_frac, p.depth_step_m)
             return l, step, holes
 
         side = background(image_maps)

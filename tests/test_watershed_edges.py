@@ -307,3 +307,4 @@ def test_long_span_steps_close_a_ramped_edge_on_a_noisy_sensor():
     quiet, _ = _ramped_box(0.0005)
     np.testing.assert_array_equal(we.depth_steps_and_threshold(quiet, valid, 0.01, 8.0)[0],
                                   we.depth_steps_and_threshold(quiet, valid, 0.01, 8.0, span_px=4)[0])
+
