@@ -471,8 +471,12 @@ def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_f
     line_min = np.float32(min_valid_frac * n / 2.0)
     for size in ((n, 1), (1, n)):
         dense &= cv2.boxFilter(v8, count_type, size, normalize=False, borderType=cv2.BORDER_CONSTANT) >= line_min
-    for diagonal in _diagonal_kernels(n):
-        dense &= cv2.filter2D(v8, cv2.CV_16S, diagonal, borderType=cv2.BORDER_CONSTANT) >= line_min
+    if n >= _RUNNING_DIAGONAL_MIN_PX:  # the same sums, in time independent of n
+        lines = diagonal_line_sums(v8, n)
+    else:
+        lines = tuple(cv2.filter2D(v8, cv2.CV_16S, d, borderType=cv2.BORDER_CONSTANT) for d in _diagonal_kernels(n))
+    for line_sum in lines:
+        dense &= line_sum >= line_min
     kernel = np.ones(k, np.uint8)
     zc = np.ascontiguousarray(z, dtype=np.float32)
     zmax = cv2.dilate(cv2.copyTo(zc, v8), kernel)  # valid depths are > 0, the copy's rest is 0
@@ -484,11 +488,40 @@ def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_f
     return dense
 
 
+_RUNNING_DIAGONAL_MIN_PX = 11
+"""Diagonal line sums at least this long come from running sums (:func:`diagonal_line_sums`):
+5.8 against 18.9 ms at 19 pixels, 1.6 ms for OpenCV's direct filter at 5."""
+
+
 @lru_cache(maxsize=8)
 def _diagonal_kernels(n: int) -> tuple[np.ndarray, np.ndarray]:
     """The two n-pixel diagonal line kernels of ones."""
     d = np.eye(n, dtype=np.float32)
     return d, np.fliplr(d).copy()
+
+
+def diagonal_line_sums(mask: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sums of ``mask`` (H, W uint8 0/1) over the ``n``-pixel (odd) diagonal and anti-diagonal
+    lines centred on every pixel, zero outside the image: ``cv2.filter2D`` with
+    :func:`_diagonal_kernels` (BORDER_CONSTANT), exactly, from running sums along the diagonals
+    in time independent of ``n`` (the direct filter costs ~19 ms per capture at n = 19).
+
+    Returns
+    -------
+    (main, anti) : (H, W) int32.
+    """
+    h = n // 2
+    rows, cols = mask.shape
+    pad = np.zeros((rows + 2 * h + 2, cols + 2 * h + 2), np.int32)
+    pad[h + 1:h + 1 + rows, h + 1:h + 1 + cols] = mask
+    main, anti = pad.copy(), pad
+    for i in range(1, pad.shape[0]):  # running sums down-right and down-left, one row at a time
+        main[i, 1:] += main[i - 1, :-1]
+        anti[i, :-1] += anti[i - 1, 1:]
+    r0, c0 = 2 * h + 1, 2 * h + 1
+    main_sum = main[r0:r0 + rows, c0:c0 + cols] - main[:rows, :cols]
+    anti_sum = anti[r0:r0 + rows, 1:1 + cols] - anti[:rows, c0 + 1:c0 + 1 + cols]
+    return main_sum, anti_sum
 
 
 def small_holes(valid: np.ndarray, max_diameter_px: float, z: np.ndarray | None = None,

@@ -308,3 +308,16 @@ def test_long_span_steps_close_a_ramped_edge_on_a_noisy_sensor():
     np.testing.assert_array_equal(we.depth_steps_and_threshold(quiet, valid, 0.01, 8.0)[0],
                                   we.depth_steps_and_threshold(quiet, valid, 0.01, 8.0, span_px=4)[0])
 
+
+
+@pytest.mark.parametrize("n", [3, 11, 19, 37])
+def test_diagonal_line_sums_equal_the_direct_filter(n):
+    import cv2
+
+    rng = np.random.default_rng(n)
+    for shape in ((57, 83), (4, 9)):
+        mask = (rng.random(shape) < 0.5).astype(np.uint8)
+        main, anti = we.diagonal_line_sums(mask, n)
+        k_main, k_anti = we._diagonal_kernels(n)
+        np.testing.assert_array_equal(main, cv2.filter2D(mask, cv2.CV_16S, k_main, borderType=cv2.BORDER_CONSTANT))
+        np.testing.assert_array_equal(anti, cv2.filter2D(mask, cv2.CV_16S, k_anti, borderType=cv2.BORDER_CONSTANT))
