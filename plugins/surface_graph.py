@@ -38,8 +38,11 @@ Steps, per call:
 Beyond the paper (each a param, see ``depal plugins``): ``fragment_max_rel`` merges, per layer,
 tops much closer than the spacing into one product (pieces of a speckled lid), before step 3;
 ``row_gap_split`` cuts a pack between lattice rows whose crossing edges are all longer or all
-shifted sideways (:mod:`plugins.pack_rows`), after step 4; ``lattice_prior`` splits a pack
-whose lattice is a whole multiple of the lattice other packs show, last.
+shifted sideways (:mod:`plugins.pack_rows`), after step 4, and with ``bridge_split`` also at a
+lone bridge edge shifted or lengthened the same way; ``drop_interlopers`` sets aside a top the
+median cut left alone among candidate edges to two or more tops and links the layer again;
+``lattice_prior`` splits a pack whose lattice is a whole multiple of the lattice other packs show,
+last.
 
 Each :class:`Group` carries ``info``: ``spacing_m`` (median centre spacing of its kept edges;
 for a pack without edges, the median spacing of its layer, else the top's equivalent

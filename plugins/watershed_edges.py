@@ -31,6 +31,13 @@ measured neighbour-difference noise) are certain boundaries: ``v`` = 1 there, no
 them, and after the watershed every basin is split along them, so no region crosses a step.
 Invalid pixels belong to no region and never create edges: smoothing is normalised over valid
 pixels only, and a step needs two valid neighbours.
+
+Beyond the paper (each a param, see ``depal plugins``): on a noisy capture (neighbour threshold
+above twice ``depth_step_m``) steps are also sought between pixels up to ``step_span_px`` apart,
+so an edge smoothed into a ramp still bounds its face; small dropout holes and dense speckle are
+bridged (``hole_max_diameter_m``, ``bridge_window_m``), except holes between depths
+``hole_max_span_steps`` steps apart, and over dark pixels dropouts are also bridged in the wider
+``dark_bridge_window_m`` (a black carton loses its depth in blobs).
 """
 
 from __future__ import annotations
