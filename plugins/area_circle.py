@@ -249,6 +249,7 @@ class AreaCircle(Stage):
                              max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
                              repeat_min_ncc=p.seam_repeat_min_ncc)
         product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m)  # a pack's products
+        two_products = (regions.area_m2 >= 2 * p.rect_min_side_m ** 2) & (p.seam_min_span > 0)  # room to split
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
@@ -279,11 +280,9 @@ class AreaCircle(Stage):
                         regions, int(regions.ids[i]), (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z),
                         p.rect_max_aspect, p.rect_min_fill):
                     labels[i] = PRODUCT_TOP  # a carton product's square top (shrink-wrapped packs)
-                    if p.product_seam_split_rect and p.seam_min_span > 0 and \
-                            regions.area_m2[i] >= 2 * p.rect_min_side_m ** 2:
+                    if p.product_seam_split_rect and two_products[i]:
                         product_parts.append(i)  # ... or several pressed together, split where seams show
-                elif p.product_seam_split and p.seam_min_span > 0 and \
-                        regions.area_m2[i] >= 2 * p.rect_min_side_m ** 2:
+                elif p.product_seam_split and two_products[i]:
                     product_parts.append(i)
         new_labels = refine_product_tops(regions, labels, circles, p.concentric_tol_m * f
                                                / np.maximum(regions.centroid[:, 2], 1e-6))

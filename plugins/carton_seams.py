@@ -192,9 +192,11 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
 
 def _equal_cuts_all(frac: np.ndarray, size: np.ndarray, k: int, extent: float, centre_bin: np.ndarray,
                     min_span: float) -> tuple[list[np.ndarray | None], np.ndarray]:
-    """:func:`_equal_cuts` of every row of ``frac`` (profiles of ``size[r]`` bins each, centre
-    bin ``centre_bin[r]``) at once: per row the cut bins or None, and the weakest cut's
-    evidence."""
+    """Per row of ``frac`` (band profiles of ``size[r]`` bins, centre bin ``centre_bin[r]``, one
+    row per turn), the bins of the strongest band near each of the ``k - 1`` equal-split
+    positions, or None when one is weaker than ``min_span`` or does not stand out from its
+    window by ``_SEAM_PROMINENCE`` over the window's median (dense print); and the weakest cut's
+    evidence per row."""
     rows = np.arange(frac.shape[0])
     ok = np.ones(frac.shape[0], bool)
     cut_bins, strength = [], []
@@ -209,10 +211,7 @@ def _equal_cuts_all(frac: np.ndarray, size: np.ndarray, k: int, extent: float, c
         inside = np.arange(span)[None, :] < n[:, None]
         window = frac[rows[:, None], np.minimum(idx, frac.shape[1] - 1)]
         cut = lo + np.where(inside, window, -np.inf).argmax(axis=1)
-        ranked = np.sort(np.where(inside, window, np.inf), axis=1)
-        m = np.maximum(n, 1)
-        median = np.where(m % 2 == 1, ranked[rows, m // 2],
-                          (ranked[rows, np.maximum(m // 2 - 1, 0)] + ranked[rows, m // 2]) / 2)
+        median = _row_medians(window, np.maximum(n, 1))
         value = frac[rows, np.minimum(cut, frac.shape[1] - 1)]
         ok &= ~((value < min_span) | (value < median + _SEAM_PROMINENCE))
         cut_bins.append(cut)
@@ -220,6 +219,15 @@ def _equal_cuts_all(frac: np.ndarray, size: np.ndarray, k: int, extent: float, c
     cuts = np.stack(cut_bins, axis=1)
     weakest = np.stack(strength, axis=1).min(axis=1)
     return [cuts[r] if ok[r] else None for r in rows.tolist()], weakest
+
+
+def _row_medians(values: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """``np.median`` of the first ``n[r]`` (>= 1) entries of each row of ``values`` (R, S), exactly
+    (the middle value, or the mean of the middle two)."""
+    rows = np.arange(values.shape[0])
+    ranked = np.sort(np.where(np.arange(values.shape[1])[None, :] < n[:, None], values, np.inf), axis=1)
+    upper = ranked[rows, n // 2]
+    return np.where(n % 2 == 1, upper, (ranked[rows, np.maximum(n // 2 - 1, 0)] + upper) / 2)
 
 
 def _round_in_place(x: np.ndarray) -> np.ndarray:
@@ -231,34 +239,6 @@ def _round_in_place(x: np.ndarray) -> np.ndarray:
     bins = x.view(np.int64)
     np.subtract(bins, _ROUND_MAGIC_BITS, out=bins)
     return bins
-
-
-def _equal_cuts(frac: np.ndarray, k: int, extent: float, centre_bin: float, min_span: float) -> np.ndarray | None:
-    """Bins of the strongest band near each of the ``k - 1`` equal-split positions, or None when
-    one is weaker than ``min_span`` or does not stand out from its window (dense print)."""
-    cuts = []
-    for j in range(1, k):
-        centre = centre_bin + (j / k - 0.5) * extent
-        lo = int(max(0, np.floor(centre - _CUT_WINDOW * extent)))
-        hi = int(min(frac.size, np.ceil(centre + _CUT_WINDOW * extent) + 1))
-        if hi <= lo:
-            return None
-        window = frac[lo:hi]
-        cut = lo + int(window.argmax())
-        if frac[cut] < min_span or frac[cut] < _median(window) + _SEAM_PROMINENCE:
-            return None
-        cuts.append(cut)
-    return np.array(cuts, np.int64)
-
-
-def _median(x: np.ndarray) -> float:
-    """``float(np.median(x))`` of a non-empty (n,) float64 array without NaN, without
-    ``np.median``'s overhead (same partition and the same mean of the middle pair)."""
-    half = x.size // 2
-    if x.size % 2:
-        return float(np.partition(x, half)[half])
-    part = np.partition(x, (half - 1, half))
-    return (float(part[half - 1]) + float(part[half])) / 2
 
 
 def repeat_cuts(capture: Capture, s: _Surface, min_side_px: float, px_per_m: float,

@@ -61,12 +61,17 @@ def rows_along(t: np.ndarray, spacing: float) -> np.ndarray:
     return rows
 
 
+def _spread(values: np.ndarray, ref: float) -> float:
+    """Robust standard deviation of ``values`` about ``ref`` (1.4826 MAD), at least ``_MIN_SIGMA_M``."""
+    return max(1.4826 * float(np.median(np.abs(values - ref))), _MIN_SIGMA_M)
+
+
 def _excess(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float
             ) -> tuple[float, float]:
     """(median excess of ``values[cross]`` over ``values[other]``, the excess it needs): at least
     ``minimum`` and ``z`` standard errors of the difference of the two medians."""
     ref = float(np.median(values[other]))
-    sigma = max(1.4826 * float(np.median(np.abs(values[other] - ref))), _MIN_SIGMA_M)
+    sigma = _spread(values[other], ref)
     excess = float(np.median(values[cross])) - ref  # the median: one noisy edge is no gap
     if float((np.sign(values[cross] - ref) == np.sign(excess)).mean()) < _MIN_CONSISTENT:
         excess = 0.0  # not all (nearly) the crossing edges agree
@@ -151,7 +156,8 @@ def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: floa
     if not bridges:
         return None
     vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
-    u = np.array([np.cos(lattice_angle(vec)), np.sin(lattice_angle(vec))])
+    theta = lattice_angle(vec)
+    u = np.array([np.cos(theta), np.sin(theta)])
     a, b = vec @ u, vec @ np.array([-u[1], u[0]])
     second = np.abs(b) > np.abs(a)  # edges of the second lattice axis
     length = np.where(second, np.abs(b), np.abs(a))
@@ -163,8 +169,7 @@ def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: floa
         if other.sum() < 2:
             continue
         ref_len, ref_shift = float(np.median(length[other])), float(np.median(shift[other]))
-        sig_len = max(1.4826 * float(np.median(np.abs(length[other] - ref_len))), _MIN_SIGMA_M)
-        sig_shift = max(1.4826 * float(np.median(np.abs(shift[other] - ref_shift))), _MIN_SIGMA_M)
+        sig_len, sig_shift = _spread(length[other], ref_len), _spread(shift[other], ref_shift)
         score = max((length[k] - ref_len) / max(min_gap_m, z * sig_len),
                     (shift[k] - ref_shift) / max(min_shift_m, z * sig_shift))
         if score < 1.0 or (best is not None and score <= best[0]):

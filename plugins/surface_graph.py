@@ -73,10 +73,10 @@ from framework.types import Capture, Group, Grouping, Regions
 from plugins.pack_rows import plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
-_MAX_INTERLOPERS = 8
-"""Most tops ``drop_interlopers`` sets aside in one layer (each costs one more linking pass)."""
 """A direction family needs this fraction of a component's edges (and 3) for its own median;
 a few odd-direction edges (e.g. one diagonal link between misaligned packs) use the common one."""
+_MAX_INTERLOPERS = 8
+"""Most tops ``drop_interlopers`` sets aside in one layer (each costs one more linking pass)."""
 
 
 # -- numeric helpers ---------------------------------------------------------------------------
@@ -413,7 +413,7 @@ class SurfaceGraphGrouper(Stage):
                 # such edges is set aside (it stays a product of its own) and the layer is linked
                 # again without it, until no such top is left
                 lone = np.array([s.nodes[0] for s in splits if len(s.nodes) == 1], dtype=np.int64)
-                degree = np.array([int((lp == k).any(axis=1).sum()) for k in lone.tolist()], dtype=np.int64)
+                degree = np.bincount(lp.ravel(), minlength=len(centres))[lone]  # candidate edges per top
                 if not lone.size or degree.max() < 2:
                     break
                 hub = int(lone[int(np.argmax(degree))])

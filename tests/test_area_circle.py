@@ -242,6 +242,16 @@ def test_printed_stripes_do_not_split_a_carton():
     assert list(cls.labels).count("box") == 1
 
 
+def _inner_seams(truth: np.ndarray) -> np.ndarray:
+    """Pixels on the borders between touching truth labels, away from the outer outline."""
+    return (cv2.morphologyEx(truth.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((2, 2), np.uint8)) > 0) & \
+        (cv2.erode((truth > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
+
+
+def _best_iou(labels: np.ndarray, region_ids: list[int], truth: np.ndarray) -> float:
+    """Highest IoU of any of ``region_ids`` with the truth mask."""
+    return max(float(((labels == r) & truth).sum() / ((labels == r) | truth).sum()) for r in region_ids)
+
 def test_pressed_carton_products_in_one_region_are_split_into_product_tops():
     """Beyond the paper: six 55 x 45 mm carton tops pressed together in a pack, segmented as one
     region, become six rectangular product tops at their dark seams (product_seam_split)."""
@@ -250,8 +260,7 @@ def test_pressed_carton_products_in_one_region_are_split_into_product_tops():
     cap = sb.render(scene, CAM)
     truth = sb.label_image(scene, CAM)
     inten = cap.intensity.copy()
-    seams = (cv2.morphologyEx(truth.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((2, 2), np.uint8)) > 0) & \
-        (cv2.erode((truth > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
+    seams = _inner_seams(truth)
     inten[seams] *= 0.4  # the thin gaps between the products are dark
     cap = Capture(intensity=inten, points=cap.points, camera=cap.camera)
     regions = Regions.from_labels(np.where(truth > 0, 1, 2).astype(np.int32), cap)
@@ -261,10 +270,7 @@ def test_pressed_carton_products_in_one_region_are_split_into_product_tops():
     tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
     assert len(tops_found) == 6
     for t in range(1, 7):
-        best = max(((on.regions.labels == r) & (truth == t)).sum() / ((on.regions.labels == r) | (truth == t)).sum()
-                   for r in tops_found)
-        assert best > 0.8
-
+        assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
 
 
 def test_two_carton_products_passing_as_one_rectangle_are_split():
@@ -276,9 +282,7 @@ def test_two_carton_products_passing_as_one_rectangle_are_split():
     cap = sb.render(scene, CAM)
     truth = sb.label_image(scene, CAM)
     points = cap.points.copy()
-    seam = (cv2.morphologyEx(truth.astype(np.uint8), cv2.MORPH_GRADIENT, np.ones((2, 2), np.uint8)) > 0) & \
-        (cv2.erode((truth > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
-    points[seam] = np.nan  # the sensor loses the thin gap between the products
+    points[_inner_seams(truth)] = np.nan  # the sensor loses the thin gap between the products
     cap = Capture(intensity=cap.intensity, points=points, camera=cap.camera)
     regions = Regions.from_labels(np.where(truth > 0, 1, 2).astype(np.int32), cap)
     params = dict(seam_min_span=0.8, product_seam_split=True)
@@ -288,9 +292,7 @@ def test_two_carton_products_passing_as_one_rectangle_are_split():
     tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
     assert len(tops_found) == 2
     for t in (1, 2):
-        best = max(((on.regions.labels == r) & (truth == t)).sum() / ((on.regions.labels == r) | (truth == t)).sum()
-                   for r in tops_found)
-        assert best > 0.85
+        assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.85
     # a single carton top of the same size has no seam and stays one product top
     one = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.12, 0.06, 0.3)])
     cap1 = sb.render(one, CAM)

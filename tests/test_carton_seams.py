@@ -9,7 +9,7 @@ import numpy as np
 import scene_builder as sb
 
 from framework.types import Capture, Regions
-from plugins.carton_seams import SeamRule, _median, _round_in_place, split_at_seams
+from plugins.carton_seams import SeamRule, _round_in_place, _row_medians, split_at_seams
 
 CAM = sb.camera(560, 440, 2000.0)  # 1.4 mm/px at 2.8 m
 F = 2000.0
@@ -99,7 +99,8 @@ def test_window_median_equals_numpy_median_exactly():
     rng = np.random.default_rng(3)
     for n in range(1, 40):
         for x in (rng.random(n), np.round(rng.random(n) * 5) / 5, np.zeros(n)):
-            assert _median(x) == float(np.median(x))
+            padded = np.concatenate([x, rng.random(7)])[None, :]  # entries past n are ignored
+            assert _row_medians(padded, np.array([n]))[0] == float(np.median(x))
 
 
 def test_round_in_place_equals_rint_including_ties():
