@@ -113,6 +113,17 @@ class CellSpec(_Strict):
         return np.eye(4) if self.pallet_from_camera is None else np.asarray(self.pallet_from_camera, float)
 
 
+class DuplicatesSpec(_Strict):
+    """Dropping items that claim another item's top face (see ``framework.duplicates``)."""
+
+    enabled: bool = True
+    """Drop an item whose top face lies mostly inside another's at the same height."""
+    min_shared_fraction: float = Field(default=0.8, gt=0.5, le=1.0)
+    """Fraction of the smaller top face inside the larger one that makes it a duplicate."""
+    same_level_m: float = Field(default=0.02, gt=0.0, le=0.5)
+    """Top faces closer than this along the normal are at the same height, metres."""
+
+
 class PipelineConfig(_Strict):
     """A whole pipeline: segmenter, classifier and one route per classifier label."""
 
@@ -130,6 +141,8 @@ class PipelineConfig(_Strict):
     """Rerun recording."""
     cell: CellSpec = Field(default_factory=CellSpec)
     """Camera mounting and pallet region of interest of this cell."""
+    duplicates: DuplicatesSpec = Field(default_factory=DuplicatesSpec)
+    """Items that share one top face: the duplicate is dropped with a reason."""
 
 
 @dataclass(frozen=True)

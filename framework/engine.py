@@ -12,6 +12,7 @@ import numpy as np
 import pluggy
 
 from framework.config import LoadedConfig, load_config
+from framework.duplicates import find_duplicates
 from framework.errors import StageError
 from framework.graph import RoutingGraph, build_graph
 from framework.memory import retain_freed_memory
@@ -151,6 +152,8 @@ class Engine:
 
         items, rejected = self._apply_roi(items)
         failures.extend(rejected)
+        items, rejected = self._drop_duplicates(items)
+        failures.extend(rejected)
         items.sort(key=lambda it: float(it.center[2]))
         timing["total"] = (time.perf_counter() - t_start) * 1000.0
         result = Result(items=tuple(items), failures=tuple(failures),
@@ -177,6 +180,24 @@ class Engine:
                     f"outside the cell's region of interest: centre at pallet ({p[0]:.3f}, {p[1]:.3f}, "
                     f"{p[2]:.3f}) m", region_ids=it.region_ids, label=it.label, stages=it.stages))
         return kept, rejected
+
+    def _drop_duplicates(self, items: list[Item]) -> tuple[list[Item], list[PoseFailure]]:
+        """Reject items whose top face lies mostly inside another item's at the same height."""
+        spec = self.loaded.config.duplicates
+        if not spec.enabled or len(items) < 2:
+            return items, []
+        dropped = find_duplicates(items, spec.min_shared_fraction, spec.same_level_m)
+        if not dropped:
+            return items, []
+        rejected = []
+        for i, (by, frac) in sorted(dropped.items()):
+            it, other = items[i], items[by]
+            c = other.center
+            rejected.append(PoseFailure(
+                f"duplicate: {frac:.0%} of its top face lies inside the {other.kind} item's at "
+                f"({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m (camera frame), at the same height",
+                region_ids=it.region_ids, label=it.label, stages=it.stages))
+        return [it for i, it in enumerate(items) if i not in dropped], rejected
 
     @staticmethod
     def _estimate_all(pose: Any, capture: Capture, regions: Regions,

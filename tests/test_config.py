@@ -214,3 +214,14 @@ def test_cell_extrinsics_and_roi_validate(write_yaml, toy_pm, two_box_scene):
     bad = copy.deepcopy(cfg)
     bad["cell"]["roi"]["x_m"] = [1.0, -1.0]
     expect_error(lambda: load_config(write_yaml("bad2.yaml", bad)), "cell.roi.x_m", "min must be below max")
+
+
+def test_duplicates_section_validates(write_yaml):
+    cfg = copy.deepcopy(TOY_CONFIG)
+    cfg["duplicates"] = {"min_shared_fraction": 0.9, "same_level_m": 0.03}
+    spec = load_config(write_yaml("dup.yaml", cfg)).config.duplicates
+    assert spec.enabled and spec.min_shared_fraction == 0.9 and spec.same_level_m == 0.03
+    cfg["duplicates"] = {"min_shared_fraction": 0.3}
+    expect_error(lambda: load_config(write_yaml("bad.yaml", cfg)), "duplicates.min_shared_fraction", "0.5")
+    cfg["duplicates"] = {"same_level": 0.03}
+    expect_error(lambda: load_config(write_yaml("bad2.yaml", cfg)), "duplicates.same_level", "")

@@ -12,7 +12,7 @@ from framework.engine import TIMING_KEYS, Engine
 from framework.errors import StageError
 from framework.hookspecs import hookimpl
 from framework.stages import Stage
-from framework.types import Grouping
+from framework.types import Group, Grouping
 
 
 def make_engine(write_yaml, pm, cfg=TOY_CONFIG):
@@ -102,11 +102,39 @@ class LyingGrouper(Stage):
         return Grouping(groups=()) if False else ["not a grouping"]
 
 
+class TwiceGrouper(Stage):
+    """Every region as two groups: each surface comes back as two identical items."""
+
+    kind = "grouper"
+    name = "twice"
+
+    def group(self, capture, regions, region_ids):
+        return Grouping(groups=tuple(Group(region_ids=(r,)) for r in region_ids for _ in range(2)))
+
+
 class BrokenPlugins:
     @hookimpl
     def depal_register_stages(self, registry):
         registry.add(BrokenGrouper)
         registry.add(LyingGrouper)
+        registry.add(TwiceGrouper)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_an_item_found_twice_is_offered_once(write_yaml, toy_pm, two_box_scene, enabled):
+    capture, gt = two_box_scene
+    toy_pm.register(BrokenPlugins())
+    cfg = {**TOY_CONFIG, "routes": {**TOY_CONFIG["routes"]}, "duplicates": {"enabled": enabled}}
+    cfg["routes"]["big"] = {"kind": "box", "grouper": {"plugin": "twice"}, "pose": {"plugin": "toy_centroid"}}
+    result = make_engine(write_yaml, toy_pm, cfg).run(capture)
+    if not enabled:
+        assert len(result.items) == 4 and result.failures == ()
+        return
+    assert len(result.items) == 2
+    np.testing.assert_allclose(result.items[0].center[:2], gt[1].pose[:2, 3], atol=0.01)
+    assert len(result.failures) == 2
+    assert all(f.reason.startswith("duplicate: 100% of its top face") for f in result.failures)
+    assert {f.region_ids for f in result.failures} == {it.region_ids for it in result.items}
 
 
 @pytest.mark.parametrize("plugin,frag", [("broken", "ValueError: kaboom"), ("lying", "expected Grouping")])
