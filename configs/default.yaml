@@ -41,6 +41,8 @@ routes:
       params:
         bridge_dropouts: true    # beyond the paper: dropouts between a face's inliers count for its
                                  # border trimming (dark, speckled carton tops keep their size)
+        max_covered_fraction: 0.1 # beyond the paper: a face more than 10% under surfaces 5 cm above it
+                                 # is not offered (an item rests on it, or it reaches over a taller one)
   product_top:
     kind: shrink_wrap
     grouper:
@@ -61,6 +63,9 @@ routes:
         bridge_split: true       # ... and at a lone edge between two parts, shifted or lengthened (packs misaligned)
         drop_interlopers: true   # beyond the paper: a top the median cut leaves alone (film between the
                                  # products) is set aside and the layer linked again without it
-    pose: {plugin: plane_ransac}
+    pose:
+      plugin: plane_ransac
+      params:
+        max_covered_fraction: 0.1 # ... the same for a pack's rectangle
   noise: drop                    # small regions without a circle (film fragments)
   support: drop                  # floor and pallet deck: never offered as items

@@ -24,6 +24,11 @@ Steps:
    into the plane; their minimum-area rectangle grown by half the spacing on each side bounds
    the products' outlines (rows x spacing by cols x spacing, the ground-truth definition).
 
+4. Beyond the paper, with ``max_covered_fraction`` < 1: the measured pixels inside the returned
+   rectangle's projection that lie ``cover_height_m`` or more above its plane are counted
+   (:func:`covered_fraction`); above that fraction the item fails as "covered": another item
+   rests on it (its visible part is not the item) or its rectangle reaches over a taller one.
+
 Score in [0, 1]: (fraction of the group's points that are kept plane inliers) x (rectangle
 fill: the kept pixels' metric area for a box, products x spacing^2 for a pack, over the
 rectangle's area, capped at 1). Expected failures are a returned :class:`PoseFailure`.
@@ -251,6 +256,34 @@ def plane_pixel_area_m2(points: np.ndarray, normal: np.ndarray, fx: float, fy: f
     return z ** 3 / (fx * fy * np.maximum(np.abs(points @ normal), 1e-9))
 
 
+def covered_fraction(capture: Capture, corners: np.ndarray, normal: np.ndarray, origin: np.ndarray,
+                     height_m: float) -> float:
+    """Fraction of the measured pixels inside a top face's projected rectangle that lie at
+    least ``height_m`` above its plane (along ``normal``, towards the camera); 0 when none of
+    its pixels is measured or it projects outside the image.
+
+    Parameters
+    ----------
+    corners : (4, 3) camera-frame corners of the top face; normal, origin : (3,) its plane.
+    """
+    h, w = capture.shape
+    uv = capture.camera.project(np.asarray(corners, dtype=np.float64))
+    if not np.isfinite(uv).all():
+        return 0.0
+    u0, v0 = (max(0, int(np.floor(x))) for x in uv.min(axis=0))
+    u1, v1 = min(w, int(np.ceil(uv[:, 0].max())) + 1), min(h, int(np.ceil(uv[:, 1].max())) + 1)
+    if u1 <= u0 or v1 <= v0:
+        return 0.0
+    inside = np.zeros((v1 - v0, u1 - u0), np.uint8)
+    cv2.fillConvexPoly(inside, np.round(uv - (u0, v0)).astype(np.int32), 1)
+    sel = (inside > 0) & capture.valid[v0:v1, u0:u1]
+    if not sel.any():
+        return 0.0
+    pts = capture.points[v0:v1, u0:u1][sel].astype(np.float64)
+    heights = (pts - np.asarray(origin, dtype=np.float64)) @ np.asarray(normal, dtype=np.float64)
+    return float(np.count_nonzero(heights >= height_m)) / float(heights.size)
+
+
 class PlaneRansac(Stage):
     """RANSAC plane + minimum-area rectangle: a box top, or a pack from its product centres."""
 
@@ -290,11 +323,28 @@ class PlaneRansac(Stage):
         """Box: a rectangle side along the pixel grid is pushed out by this many pixel footprints."""
         min_side_m: float = Field(default=0.01, gt=0.0)
         """A rectangle with a shorter side is degenerate (failure)."""
+        max_covered_fraction: float = Field(default=1.0, ge=0.0, le=1.0)
+        """Beyond the paper: an item whose top-face rectangle lies more than this fraction under
+        surfaces ``cover_height_m`` or more above it fails ("covered"): another item rests on it,
+        or the rectangle reaches over a taller neighbour. 1 disables the check."""
+        cover_height_m: float = Field(default=0.05, gt=0.0, le=2.0)
+        """A measured point this far above the top-face plane covers the face, metres."""
 
     params: Params
 
     def estimate(self, capture: Capture, regions: Regions, group: Group) -> Item | PoseFailure:
         """Pose and size of one group, or a :class:`PoseFailure` with the reason."""
+        out = self._estimate(capture, regions, group)
+        p = self.params
+        if isinstance(out, Item) and p.max_covered_fraction < 1.0:
+            covered = covered_fraction(capture, out.top_corners(), out.pose[:3, 2], out.center, p.cover_height_m)
+            if covered > p.max_covered_fraction:
+                return PoseFailure(f"covered: {covered:.0%} of its top face lies under surfaces "
+                                   f"{p.cover_height_m * 100:.0f} cm or more above it (max_covered_fraction "
+                                   f"{p.max_covered_fraction})", region_ids=out.region_ids)
+        return out
+
+    def _estimate(self, capture: Capture, regions: Regions, group: Group) -> Item | PoseFailure:
         p = self.params
         ids = tuple(int(r) for r in group.region_ids)
         idx = regions.pixels_of(ids)

@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.types import Capture, Group, Item, PoseFailure, Regions
-from plugins.plane_ransac import PlaneRansac, cross3, edge_inset_m, min_area_rect
+from plugins.plane_ransac import PlaneRansac, covered_fraction, cross3, edge_inset_m, min_area_rect
 from plugins.surface_graph import SurfaceGraphGrouper
 
 CAM = sb.camera(480, 400, fx=1000.0)  # 2.3-2.5 mm pixels at these depths
@@ -308,3 +308,25 @@ def test_cross3_equals_numpy_cross_exactly():
             a, b = rng.normal(size=(2, 3)).astype(dtype)
             assert np.array_equal(cross3(a, b), np.cross(a, b))
             assert cross3(a, b).dtype == np.cross(a, b).dtype
+
+
+def test_a_face_with_an_item_standing_on_it_is_reported_covered():
+    # a 0.2 x 0.2 m box stands on a corner of a 0.5 x 0.4 m one: its visible top is an L whose
+    # rectangle is the whole lower face, 20% of it under a surface 20 cm higher
+    lower = sb.BoxTop(0.0, 0.0, 0.50, 0.40, 0.30)
+    upper = sb.BoxTop(0.15, 0.10, 0.20, 0.20, 0.50)
+    beside = sb.BoxTop(-0.45, 0.0, 0.30, 0.30, 0.55)  # taller, standing on the floor next to it
+    scene = sb.Scene(boxes=[lower, upper, beside])
+    cap = sb.render(scene, CAM)
+    regions = Regions.from_labels(sb.label_image(scene, CAM), cap)
+    plain = PlaneRansac().estimate(cap, regions, Group((1,)))
+    assert isinstance(plain, Item)
+    assert_pose(plain, sb.box_gt("l", lower, scene.camera_height_m).pose, (0.50, 0.40), pos_m=0.004)
+    fraction = covered_fraction(cap, plain.top_corners(), plain.pose[:3, 2], plain.center, 0.05)
+    assert fraction == pytest.approx(0.04 / 0.20, abs=0.02)
+    checked = PlaneRansac(PlaneRansac.Params(max_covered_fraction=0.1))
+    out = checked.estimate(cap, regions, Group((1,)))
+    assert isinstance(out, PoseFailure) and out.reason.startswith("covered: 20% of its top face")
+    for label in (2, 3):  # the item on top and the taller neighbour are free
+        assert isinstance(checked.estimate(cap, regions, Group((label,))), Item)
+    assert covered_fraction(cap, plain.top_corners(), plain.pose[:3, 2], plain.center, 0.25) == 0.0
