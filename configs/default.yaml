@@ -31,6 +31,8 @@ classifier:
     product_seam_split_rect: true # ... also a region that passes as one rectangular product (two merged)
     intensity_circles: true      # beyond the paper: tops the sensor barely saw (black caps) as circles
                                  # in the intensity image over noise and unassigned pixels
+    touching_discs: true         # beyond the paper: a box-sized region made of equal touching circles
+                                 # (roll tops joined where they touch) is split into those product tops
 
 routes:
   box:

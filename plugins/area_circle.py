@@ -49,7 +49,10 @@ from framework.hookspecs import hookimpl
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Camera, Capture, Classification, Regions
 from plugins.carton_seams import SeamRule, split_at_seams
+from plugins.circle_evidence import circle_evidence, hole_filled, outline_distance
 from plugins.intensity_tops import IntensityCircleRule, intensity_circles
+from plugins.touching_discs import DiscRule, touching_discs
+from plugins.touching_discs import disc_parts as disc_parts_of
 
 BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
 CURVED = "curved"
@@ -58,9 +61,6 @@ SPREAD_PERCENTILES = (10.0, 90.0)
 NORMAL_REACH_PX = 3
 """A capture normal mixes in points this many pixels away (5x5 smoothing, then 3x3 Sobel): the
 normal spread uses only region pixels at least this far inside the region's border."""
-_N_SAMPLES = 72  # points sampled on a circle to measure outline support
-_MIN_OBSERVED_ARC = 0.5  # with dropouts: share of the circumference that must be observed ...
-_MIN_VISIBLE_DISC = 0.35  # ... and of the disc that must be region
 
 
 class AreaCircle(Stage):
@@ -170,6 +170,10 @@ class AreaCircle(Stage):
         than ``ground_max_below_frac`` of the points below it."""
         support_max_tilt_deg: float = Field(default=15.0, ge=0.0, le=90.0)
         """Roughly horizontal: normal within this angle of the camera's viewing axis."""
+        touching_discs: bool = False
+        """Beyond the paper: a box-sized region filling little of its minimum-area rectangle that
+        is two or more equal touching circles of product-top radius (roll or can tops joined where
+        they touch) is split into those product tops (``plugins/touching_discs.py``)."""
         curved_min_deg: float = Field(default=0.0, ge=0.0, le=180.0)
         """Beyond the paper, 0 = off: a box-sized region whose normals spread further across than
         along the direction they turn in by more than this angle (10th to 90th percentile; a lying
@@ -184,6 +188,18 @@ class AreaCircle(Stage):
                 raise ValueError(f"circle_min_radius_m ({self.circle_min_radius_m}) must be smaller than "
                                  f"circle_max_radius_m ({self.circle_max_radius_m})")
             return self
+
+    def _touching_discs(self, regions: Regions, i: int, f: float) -> np.ndarray | None:
+        """(K, 3) u, v, r_px (image) of the equal touching product tops region ``i`` is made of, or None."""
+        p = self.params
+        z = float(regions.centroid[i, 2])
+        if not np.isfinite(z) or z <= 0:
+            return None
+        tol = p.circle_edge_tol_m * f / z
+        mask, filled, a0, b0 = _filled_crop(regions, int(regions.ids[i]), max(3, int(np.ceil(tol)) + 2))
+        discs = touching_discs(mask, filled, (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z), tol,
+                               DiscRule())
+        return None if discs is None else discs + np.array([a0, b0, 0.0])
 
     def _add_intensity_tops(self, capture: Capture, regions: Regions, new_labels: np.ndarray, labels: list[str],
                             circles: np.ndarray, split_ids: list[int], next_id: int, f: float,
@@ -250,11 +266,16 @@ class AreaCircle(Stage):
                              repeat_min_ncc=p.seam_repeat_min_ncc)
         product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m)  # a pack's products
         two_products = (regions.area_m2 >= 2 * p.rect_min_side_m ** 2) & (p.seam_min_span > 0)  # room to split
+        disc_parts: list[tuple[int, np.ndarray]] = []
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
             elif regions.area_m2[i] >= p.box_min_area_m2:
                 labels[i] = BOX
+                discs = self._touching_discs(regions, i, f) if p.touching_discs and level[i] else None
+                if discs is not None:
+                    disc_parts.append((i, discs))
+                    continue
                 if p.seam_min_span > 0:
                     seam_parts.append(i)
                 if p.curved_min_deg > 0 and is_curved(capture, regions, int(regions.ids[i]), p):
@@ -306,6 +327,20 @@ class AreaCircle(Stage):
                 flat[pix[part == k]] = next_id
                 labels.append(part_label)
                 circles = np.vstack([circles, np.full((1, 3), np.nan)])
+                higher = np.append(higher, higher[i])
+                split_ids.append(next_id)
+                next_id += 1
+            split_ids.append(int(regions.ids[i]))
+        for i, discs in disc_parts:
+            z = float(regions.centroid[i, 2])
+            pix = regions.pixels(int(regions.ids[i]))
+            part = disc_parts_of(pix, regions.labels.shape[1], discs, p.circle_edge_tol_m * f / z)
+            flat = new_labels.reshape(-1)
+            flat[pix[part == 0]] = 0
+            for k in range(len(discs)):
+                flat[pix[part == k + 1]] = next_id
+                labels.append(PRODUCT_TOP)
+                circles = np.vstack([circles, discs[k][None, :]])
                 higher = np.append(higher, higher[i])
                 split_ids.append(next_id)
                 next_id += 1
@@ -625,27 +660,6 @@ def _filled_crop(regions: Regions, rid: int, pad: int) -> tuple[np.ndarray, np.n
     return mask, hole_filled(mask), a0, b0
 
 
-def hole_filled(mask: np.ndarray) -> np.ndarray:
-    """A (h, w) uint8 0/255 mask with the holes of its blobs filled (outer contours drawn filled)."""
-    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    filled = np.zeros_like(mask)
-    if contours:
-        cv2.drawContours(filled, contours, -1, 255, thickness=cv2.FILLED)
-    return filled
-
-
-def outline_distance(filled: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """The longest outer outline of a hole-filled mask, ``(M, 2)`` x/y crop pixels, and the
-    (h, w) float32 distance (px) of every pixel to it; None for an empty mask."""
-    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    outline = max(contours, key=len).reshape(-1, 2)
-    edge_img = np.full(filled.shape, 255, np.uint8)
-    edge_img[outline[:, 1], outline[:, 0]] = 0
-    return outline, cv2.distanceTransform(edge_img, cv2.DIST_L2, 3)
-
-
 def hough_candidates(filled: np.ndarray, radius_px: tuple[float, float]) -> list[tuple[float, float, float]]:
     """Up to 5 Hough circles (cx, cy, r) of a hole-filled mask within the radius range (px)."""
     rmin, rmax = radius_px
@@ -695,58 +709,6 @@ def fit_circle_lsq(xy: np.ndarray) -> tuple[float, float, float] | None:
     if not np.isfinite(r2) or r2 <= 0:
         return None
     return float(cx), float(cy), float(np.sqrt(r2))
-
-
-@functools.lru_cache(maxsize=1)
-def _unit_circle() -> tuple[np.ndarray, np.ndarray]:
-    """(cos t, sin t) of the ``_N_SAMPLES`` evenly spaced angles (each (_N_SAMPLES,) float64)."""
-    t = np.linspace(0.0, 2.0 * np.pi, _N_SAMPLES, endpoint=False)
-    return np.cos(t), np.sin(t)
-
-
-def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[float, float, float],
-                    tol_px: float, unknown: np.ndarray | None = None) -> tuple[float, float]:
-    """How well a circle explains a region: outline support and disc coverage.
-
-    Parameters
-    ----------
-    filled : (h, w) uint8 0/255 hole-filled region mask.
-    outline_dist : (h, w) float32 distance (px) to the nearest outline pixel.
-    circle : (cx, cy, r) in crop pixels.
-    tol_px : outline distance counted as support.
-    unknown : optional (h, w) bool, pixels without depth next to the region (a specular lid's
-        dropouts): circumference points there are not counted, disc pixels there count as
-        covered.
-
-    Returns
-    -------
-    (edge_support, coverage), both in [0, 1]: fraction of the (observed) circumference within
-    ``tol_px`` of the outline (points outside the crop count as unsupported) and fraction of the
-    disc's pixels inside the region (or unknown).
-    """
-    cx, cy, r = circle
-    h, w = filled.shape
-    cos_t, sin_t = _unit_circle()
-    xs, ys = np.rint(cx + r * cos_t).astype(int), np.rint(cy + r * sin_t).astype(int)
-    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-    support = np.zeros(_N_SAMPLES, bool)
-    support[inside] = outline_dist[ys[inside], xs[inside]] <= tol_px
-    disc = np.zeros_like(filled)
-    cv2.circle(disc, (int(round(cx)), int(round(cy))), max(1, int(round(r))), 255, thickness=-1)
-    n_disc = int(np.count_nonzero(disc))
-    if unknown is None:
-        coverage = float(np.count_nonzero(disc & filled)) / n_disc if n_disc else 0.0
-        return float(support.mean()), coverage
-    observed = np.ones(_N_SAMPLES, bool)
-    observed[inside] = ~unknown[ys[inside], xs[inside]]
-    if observed.mean() < _MIN_OBSERVED_ARC:
-        return 0.0, 0.0
-    known_cover = np.where(unknown, 255, filled).astype(np.uint8)
-    coverage = float(np.count_nonzero(disc & known_cover)) / n_disc if n_disc else 0.0
-    visible = float(np.count_nonzero(disc & filled)) / n_disc if n_disc else 0.0
-    if visible < _MIN_VISIBLE_DISC:
-        return 0.0, 0.0
-    return float(support[observed].mean()), coverage
 
 
 def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_px: float,
