@@ -256,10 +256,13 @@ def plane_pixel_area_m2(points: np.ndarray, normal: np.ndarray, fx: float, fy: f
     return z ** 3 / (fx * fy * np.maximum(np.abs(points @ normal), 1e-9))
 
 
+_COVER_SAMPLES = 4096  # pixels of a face's rectangle examined by covered_fraction (evenly strided)
+
+
 def covered_fraction(capture: Capture, corners: np.ndarray, normal: np.ndarray, origin: np.ndarray,
                      height_m: float) -> float:
-    """Fraction of the measured pixels inside a top face's projected rectangle that lie at
-    least ``height_m`` above its plane (along ``normal``, towards the camera); 0 when none of
+    """Fraction of the measured pixels inside a top face's projected rectangle (an evenly
+    strided sample of about ``_COVER_SAMPLES`` of them) that lie at least ``height_m`` above its plane (along ``normal``, towards the camera); 0 when none of
     its pixels is measured or it projects outside the image.
 
     Parameters
@@ -276,11 +279,13 @@ def covered_fraction(capture: Capture, corners: np.ndarray, normal: np.ndarray, 
         return 0.0
     inside = np.zeros((v1 - v0, u1 - u0), np.uint8)
     cv2.fillConvexPoly(inside, np.round(uv - (u0, v0)).astype(np.int32), 1)
-    sel = (inside > 0) & capture.valid[v0:v1, u0:u1]
+    step = max(1, int(np.sqrt(inside.size / _COVER_SAMPLES)))  # an evenly strided sample of the face
+    rows, cols = slice(v0, v1, step), slice(u0, u1, step)
+    sel = (inside[::step, ::step] > 0) & capture.valid[rows, cols]
     if not sel.any():
         return 0.0
-    pts = capture.points[v0:v1, u0:u1][sel].astype(np.float64)
-    heights = (pts - np.asarray(origin, dtype=np.float64)) @ np.asarray(normal, dtype=np.float64)
+    normal32 = np.asarray(normal, dtype=np.float32)
+    heights = capture.points[rows, cols][sel] @ normal32 - np.float32(np.dot(origin, normal))
     return float(np.count_nonzero(heights >= height_m)) / float(heights.size)
 
 

@@ -42,11 +42,11 @@ class DiscRule:
 
 def rect_fill(filled: np.ndarray) -> float:
     """Pixels of a (h, w) uint8 0/255 hole-filled mask over its minimum-area rectangle's area."""
-    pts = cv2.findNonZero(filled)
-    if pts is None:
+    contours, _ = cv2.findContours(filled, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
         return 0.0
-    (_, _), (a, b), _ = cv2.minAreaRect(pts)
-    return float(len(pts)) / max((a + 1.0) * (b + 1.0), 1.0)
+    (_, _), (a, b), _ = cv2.minAreaRect(np.concatenate(contours))
+    return float(np.count_nonzero(filled)) / max((a + 1.0) * (b + 1.0), 1.0)
 
 
 def touching_discs(mask: np.ndarray, filled: np.ndarray, radius_px: tuple[float, float], tol_px: float,
