@@ -262,7 +262,8 @@ _COVER_SAMPLES = 4096  # pixels of a face's rectangle examined by covered_fracti
 def covered_fraction(capture: Capture, corners: np.ndarray, normal: np.ndarray, origin: np.ndarray,
                      height_m: float) -> float:
     """Fraction of the measured pixels inside a top face's projected rectangle (an evenly
-    strided sample of about ``_COVER_SAMPLES`` of them) that lie at least ``height_m`` above its plane (along ``normal``, towards the camera); 0 when none of
+    strided sample of about ``_COVER_SAMPLES`` of them) that lie at least ``height_m`` above
+    its plane (along ``normal``, towards the camera); 0 when none of
     its pixels is measured or it projects outside the image.
 
     Parameters

@@ -326,7 +326,8 @@ def test_a_face_with_an_item_standing_on_it_is_reported_covered():
     assert fraction == pytest.approx(0.04 / 0.20, abs=0.02)
     checked = PlaneRansac(PlaneRansac.Params(max_covered_fraction=0.1))
     out = checked.estimate(cap, regions, Group((1,)))
-    assert isinstance(out, PoseFailure) and out.reason.startswith("covered: ") and "% of its top face lies under" in out.reason
+    assert isinstance(out, PoseFailure) and out.reason.startswith("covered: ")
+    assert "% of its top face lies under surfaces 5 cm" in out.reason
     for label in (2, 3):  # the item on top and the taller neighbour are free
         assert isinstance(checked.estimate(cap, regions, Group((label,))), Item)
     assert covered_fraction(cap, plain.top_corners(), plain.pose[:3, 2], plain.center, 0.25) == 0.0
