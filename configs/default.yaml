@@ -63,6 +63,8 @@ routes:
         row_gap_split: true      # beyond the paper: cut between lattice rows whose crossing edges are all
                                  # longer (a gap of a few mm between packs, inside the 5% / 4 mm tolerance)
         bridge_split: true       # ... and at a lone edge between two parts, shifted or lengthened (packs misaligned)
+        centres_on_plane: true   # beyond the paper: on a noisy sensor (tops scattering > 3 mm about their
+                                 # plane) each top centre takes the plane's depth along its ray
         drop_interlopers: true   # beyond the paper: a top the median cut leaves alone (film between the
                                  # products) is set aside and the layer linked again without it
     pose:

@@ -35,7 +35,9 @@ Steps, per call:
    component (rectangular products) is cut around its own median.
 5. **Packs.** The remaining components with at least ``min_pack_products`` tops.
 
-Beyond the paper (each a param, see ``depal plugins``): ``fragment_max_rel`` merges, per layer,
+Beyond the paper (each a param, see ``depal plugins``): ``centres_on_plane`` moves each top
+centre along its camera ray to its layer's plane after step 2, when the layer's tops scatter
+about the plane by more than ``centres_noise_m`` (a noisy sensor); ``fragment_max_rel`` merges, per layer,
 tops much closer than the spacing into one product (pieces of a speckled lid), before step 3;
 ``row_gap_split`` cuts a pack between lattice rows whose crossing edges are all longer or all
 shifted sideways (:mod:`plugins.pack_rows`), after step 4, and with ``bridge_split`` also at a
@@ -334,6 +336,14 @@ class SurfaceGraphGrouper(Stage):
         whose complete lattice is a whole multiple of the lattice that the other packs of its
         spacing show (e.g. 3 x 4 = two 3 x 2) is split into those packs: packs pressed together
         without a gap, which the centre spacing alone cannot tell apart."""
+        centres_on_plane: bool = False
+        """Beyond the paper: after a layer's plane is fitted, each top's centre keeps its camera
+        ray but takes the plane's depth, so depth noise (1% of the range on consumer RGB-D) does
+        not lengthen or shorten the edges the median cut compares."""
+        centres_noise_m: float = Field(default=0.003, ge=0.0, le=0.1)
+        """... only in a layer whose top heights scatter about its plane by more than this (robust
+        standard deviation, metres): a precise sensor's real height steps (a can's lid inside its
+        rim) stay, a noisy sensor's depth errors go."""
         lattice_min_support: int = Field(default=1, ge=1)
         """Packs that must show a lattice before it is used to split others (``lattice_prior``)."""
         fragment_max_rel: float = Field(default=0.0, ge=0.0, lt=1.0)
@@ -389,6 +399,15 @@ class SurfaceGraphGrouper(Stage):
             layers.extend(found)
             dropped.append(rest)
 
+        if p.centres_on_plane and layers:
+            # depth noise moves a top's mean point along and across its ray: keep its ray, take
+            # the depth of the layer's plane (the median top height along the plane normal)
+            for nodes, plane_n in layers:
+                along = centres[nodes] @ plane_n
+                level = float(np.median(along))
+                if 1.4826 * float(np.median(np.abs(along - level))) > p.centres_noise_m:
+                    centres[nodes] *= (level / along)[:, None]
+            lengths = np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1)
         members: dict[int, np.ndarray] = {}
         if p.fragment_max_rel > 0:
             layers = [(self.merge_fragments(nodes, centres, areas, pairs, lengths, members), plane_n)

@@ -301,3 +301,30 @@ def test_a_top_between_the_products_is_set_aside_even_when_it_isolates_them_all(
     out, _ = run(rolls + between, drop_interlopers=True, min_pack_products=3, **params)
     assert [len(g.region_ids) for g in out.groups] == [5]
     assert out.groups[0].info["spacing_m"] == pytest.approx(0.117, abs=0.002)
+
+
+def test_depth_noise_on_the_tops_is_taken_out_along_their_rays():
+    """A 3x4 pack far off the optical axis whose top centres carry 10 mm of depth error each (a
+    consumer RGB-D sensor's correlated noise): along its ray a centre also moves 2 mm sideways,
+    so the edges between columns come out up to 7 mm off the spacing and the median cut breaks
+    the pack. With
+    centres_on_plane every centre takes the plane's depth and the pack is whole again, with the
+    true spacing; a precise capture is left as it is."""
+    discs = sb.pack(0.55, 0.0, 3, 4, BOTTLE_S, 0.015, 0.30)
+    scene = sb.Scene(discs=discs)
+    cap = sb.render(scene, CAM)
+    regions = Regions.from_labels(sb.label_image(scene, CAM), cap)
+    c = regions.centroid
+    column = np.round((c[:, 0] - c[:, 0].min()) / BOTTLE_S).astype(int)
+    errors = np.where(column % 2 == 0, 0.010, -0.010)  # neighbouring columns err in opposite ways
+    noisy = regions.with_stats(centroid=c * (1.0 + errors / c[:, 2])[:, None])  # along each ray
+    params = dict(neighbour_rule="lattice", median_by_direction=True, tolerance_rel=0.05)  # as default.yaml
+    plain = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params)).group(cap, noisy, tuple(noisy.ids.tolist()))
+    assert len(plain.debug["nodes_dropped"]) == 0 and len(plain.debug["edges_cut"]) > 0
+    assert len(plain.groups) >= 2 and all(len(g.region_ids) < 12 for g in plain.groups)
+    fixed = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params, centres_on_plane=True))
+    out = fixed.group(cap, noisy, tuple(noisy.ids.tolist()))
+    assert len(out.groups) == 1 and len(out.groups[0].region_ids) == 12
+    assert out.groups[0].info["spacing_m"] == pytest.approx(BOTTLE_S, abs=0.0015)
+    precise = fixed.group(cap, regions, tuple(regions.ids.tolist()))
+    np.testing.assert_array_equal(precise.debug["nodes"], regions.centroid.astype(np.float64))
