@@ -171,11 +171,10 @@ class WatershedEdges(Stage):
             if p.dark_bridge_window_m > 0 and p.bridge_min_valid_frac < 1.0:
                 # a black face loses its depth in blobs wider than the speckle window: over dark
                 # pixels only, the same test in a wider window
-                dark = capture.intensity <= p.dark_max_intensity
-                if dark.any():
-                    holes |= dark & dense_dropouts(capture.points[..., 2], valid,
-                                                   odd_at_least_1(metres_to_px(p.dark_bridge_window_m, fp, limit_px)),
-                                                   p.bridge_min_valid_frac, p.depth_step_m)
+                dark_gaps = (capture.intensity <= p.dark_max_intensity) & ~valid
+                holes |= dense_dropouts_at(capture.points[..., 2], valid,
+                                           odd_at_least_1(metres_to_px(p.dark_bridge_window_m, fp, limit_px)),
+                                           p.bridge_min_valid_frac, p.depth_step_m, dark_gaps)
             return l, step, holes
 
         side = background(image_maps)
@@ -493,6 +492,24 @@ def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_f
     with np.errstate(invalid="ignore", over="ignore"):  # ranges of +-FLT_MAX borders
         dense &= (zmax - zmin) <= max_range_m
     return dense
+
+
+def dense_dropouts_at(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_frac: float,
+                      max_range_m: float, where: np.ndarray) -> np.ndarray:
+    """:func:`dense_dropouts` at the pixels of ``where`` only (False elsewhere), computed on the
+    window around their bounding box: every test is a sum or extreme over the ``window_px``
+    square or lines within it, so a margin of half a window gives the same answer there."""
+    out = np.zeros_like(valid)
+    rows, cols = np.nonzero(where.any(axis=1))[0], np.nonzero(where.any(axis=0))[0]
+    if not rows.size:
+        return out
+    m = window_px // 2 + 1
+    h, w = valid.shape
+    crop = (slice(max(0, int(rows[0]) - m), min(h, int(rows[-1]) + m + 1)),
+            slice(max(0, int(cols[0]) - m), min(w, int(cols[-1]) + m + 1)))
+    out[crop] = where[crop] & dense_dropouts(np.ascontiguousarray(z[crop]), np.ascontiguousarray(valid[crop]),
+                                             window_px, min_valid_frac, max_range_m)
+    return out
 
 
 _RUNNING_DIAGONAL_MIN_PX = 11

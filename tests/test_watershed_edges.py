@@ -321,3 +321,21 @@ def test_diagonal_line_sums_equal_the_direct_filter(n):
         k_main, k_anti = we._diagonal_kernels(n)
         np.testing.assert_array_equal(main, cv2.filter2D(mask, cv2.CV_16S, k_main, borderType=cv2.BORDER_CONSTANT))
         np.testing.assert_array_equal(anti, cv2.filter2D(mask, cv2.CV_16S, k_anti, borderType=cv2.BORDER_CONSTANT))
+
+
+@pytest.mark.parametrize("n", [5, 19])
+def test_dense_dropouts_at_some_pixels_equal_the_whole_image_test_there(n):
+    rng = np.random.default_rng(n)
+    z = (2.5 + 0.01 * rng.random((90, 130))).astype(np.float32)
+    z[:, 70:] += 0.2  # a depth step: windows across it are not smooth
+    valid = rng.random(z.shape) > 0.3
+    valid[40:44, :] = False  # a line of dropouts
+    z[~valid] = np.nan
+    where = np.zeros_like(valid)
+    where[20:35, 60:100] = True  # a window reaching across the step
+    where[80:, :8] = True  # ... and one at the image corner
+    where &= ~valid
+    full = we.dense_dropouts(z, valid, n, 0.4, 0.02)
+    assert full[where].any() and not full[where].all()
+    np.testing.assert_array_equal(we.dense_dropouts_at(z, valid, n, 0.4, 0.02, where), full & where)
+    assert not we.dense_dropouts_at(z, valid, n, 0.4, 0.02, np.zeros_like(valid)).any()
