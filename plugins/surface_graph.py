@@ -75,8 +75,11 @@ from framework.types import Capture, Group, Grouping, Regions
 from plugins.pack_rows import plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
-"""A direction family needs this fraction of a component's edges (and 3) for its own median;
+"""A direction family needs this fraction of a component's edges for its own median;
 a few odd-direction edges (e.g. one diagonal link between misaligned packs) use the common one."""
+_MIN_FAMILY_EDGES = 2
+"""... and at least this many edges (a 2 x 2 pack of rectangular products has two per direction;
+with fewer than three, they must not share a top)."""
 _MAX_INTERLOPERS = 8
 """Most tops ``drop_interlopers`` sets aside in one layer (each costs one more linking pass)."""
 
@@ -553,7 +556,12 @@ class SurfaceGraphGrouper(Stage):
             fam = np.zeros(eidx.size, dtype=np.int64) if families is None else families[eidx]
             common = float(np.median(lengths[eidx]))
             sizes = np.bincount(fam)
-            fam = np.where(sizes[fam] >= max(3, _MAJOR_FAMILY * eidx.size), fam, -1)  # minor: common median
+            major = sizes >= max(_MIN_FAMILY_EDGES, _MAJOR_FAMILY * eidx.size)
+            for f in np.nonzero(major & (sizes < 3))[0]:
+                # two edges make a direction only as two parallel sides (a 2 x 2 pack), not as a
+                # path through one top (the two halves of a diagonal through a top between products)
+                major[f] = np.unique(pairs[eidx[fam == f]]).size == 2 * sizes[f]
+            fam = np.where(major[fam], fam, -1)  # minor: common median
             fam_med = np.array([np.median(lengths[eidx[fam == f]]) for f in np.unique(fam) if f >= 0])
             if np.all(np.abs(fam_med - common) <= max(p.tolerance_floor_m, p.tolerance_rel * common)):
                 fam = np.zeros(eidx.size, dtype=np.int64)  # one spacing in every direction

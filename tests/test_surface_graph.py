@@ -221,6 +221,16 @@ def test_lattice_rule_keeps_both_sides_of_rectangular_products_and_drops_diagona
     assert np.all((np.abs(kept - 0.042) < 0.002) | (np.abs(kept - 0.055) < 0.002))
 
 
+def test_a_2x2_pack_of_rectangular_products_keeps_its_two_spacings():
+    """Two edges per direction (95 mm and 64 mm) are enough for a direction's own median: the
+    common median (~80 mm) would cut every edge of the pack."""
+    out, regions = run(_rect_pack(0.05, 0.0, 2, 2, 0.095, 0.064), tolerance_rel=0.05, neighbour_rule="lattice",
+                       median_by_direction=True)
+    assert len(out.groups) == 1 and len(out.groups[0].region_ids) == 4
+    kept = np.sort(edge_lengths(out, regions, "edges_kept"))
+    np.testing.assert_allclose(kept, [0.064, 0.064, 0.095, 0.095], atol=0.002)
+
+
 def test_direction_medians_still_cut_a_gap_between_rectangular_packs():
     a = _rect_pack(-0.095, 0.0, 3, 4, 0.042, 0.055)
     b = _rect_pack(0.095, 0.0, 3, 4, 0.042, 0.055)  # 4 x 42 mm + 22 mm gap: 64 mm links across
