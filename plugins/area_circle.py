@@ -63,6 +63,11 @@ NORMAL_REACH_PX = 3
 normal spread uses only region pixels at least this far inside the region's border."""
 
 
+_MIN_EDGE_TOL_PX = 1.0
+"""The circle outline tolerance is never below one pixel: outline pixel centres lie up to ~0.7 px
+from the true rim, so a metric tolerance finer than the pixel footprint rejects every circle."""
+
+
 class AreaCircle(Stage):
     """Metric area split into box tops and product-top candidates; circles confirm products;
     a border-height rule and support levels reject the floor and pallet deck."""
@@ -287,11 +292,12 @@ class AreaCircle(Stage):
                 if not np.isfinite(z) or z <= 0:
                     continue
                 rng = (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z)
-                circ = find_circle(regions, int(regions.ids[i]), rng, p.circle_edge_tol_m * f / z,
+                tol_px = max(p.circle_edge_tol_m * f / z, _MIN_EDGE_TOL_PX)
+                circ = find_circle(regions, int(regions.ids[i]), rng, tol_px,
                                    p.circle_min_edge_support, p.circle_min_coverage) if stands_out[i] else None
                 if circ is None and p.circle_dropouts and stands_out[i]:
                     circ = find_circle_with_dropouts(regions, int(regions.ids[i]), capture.valid, rng,
-                                                     p.circle_edge_tol_m * f / z, p.circle_min_edge_support,
+                                                     tol_px, p.circle_min_edge_support,
                                                      p.circle_min_coverage)
                     seen_in_part[i] = circ is not None
                 if circ is not None:

@@ -428,3 +428,28 @@ def test_a_floor_seen_only_in_pieces_is_still_the_ground_under_a_large_carton():
     z = np.array([1.8, 1.8, 1.8, 1.35, 1.8])
     assert lowest_dense_level(-z, 0.03, 0.5) == pytest.approx(-1.8)
     assert lowest_dense_level(-z, 0.03, 0.9) is None
+
+
+def test_circle_tolerance_is_never_below_a_pixel():
+    """At 640 x 480 from 2 m (3.4 mm pixels) the 3 mm outline tolerance is 0.9 px, finer than
+    the rim's own pixel quantisation (here a ragged segmentation: every rim pixel in or out at
+    random): the tolerance is floored at one pixel, so can lids of 33 mm radius are still
+    circles there."""
+    cam = sb.camera(160, 120, fx=580.0)
+    lids = [sb.Disc(x, y, 0.033, 0.3, albedo=0.5) for x in (-0.07, 0.0, 0.07) for y in (-0.035, 0.035)]
+    scene = sb.Scene(discs=lids, camera_height_m=2.3)
+    cap = sb.render(scene, cam)
+    truth = sb.label_image(scene, cam)
+    rng = np.random.default_rng(4)
+    ragged = truth.copy()
+    grown = cv2.dilate(truth.astype(np.uint16), np.ones((3, 3), np.uint8)).astype(truth.dtype)
+    shrunk = cv2.erode(truth.astype(np.uint16), np.ones((3, 3), np.uint8)).astype(truth.dtype)
+    flip = rng.random(truth.shape) < 0.5
+    ragged[(grown != truth) & (truth == 0) & flip] = grown[(grown != truth) & (truth == 0) & flip]
+    ragged[(shrunk != truth) & (truth > 0) & ~flip] = 0
+    regions = Regions.from_labels(ragged, cap)
+    out = AreaCircle().classify(cap, regions)
+    assert list(out.labels).count("product_top") == 6
+    r_px = 0.033 * 580.0 / 2.0
+    found = out.details["circle"][np.array([lab == "product_top" for lab in out.labels])]
+    np.testing.assert_allclose(found[:, 2], r_px, rtol=0.15)
