@@ -200,7 +200,7 @@ class AreaCircle(Stage):
         z = float(regions.centroid[i, 2])
         if not np.isfinite(z) or z <= 0:
             return None
-        tol = p.circle_edge_tol_m * f / z
+        tol = max(p.circle_edge_tol_m * f / z, _MIN_EDGE_TOL_PX)
         mask, filled, a0, b0 = _filled_crop(regions, int(regions.ids[i]), max(3, int(np.ceil(tol)) + 2))
         discs = touching_discs(mask, filled, (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z), tol,
                                DiscRule())
@@ -340,7 +340,8 @@ class AreaCircle(Stage):
         for i, discs in disc_parts:
             z = float(regions.centroid[i, 2])
             pix = regions.pixels(int(regions.ids[i]))
-            part = disc_parts_of(pix, regions.labels.shape[1], discs, p.circle_edge_tol_m * f / z)
+            tol_px = max(p.circle_edge_tol_m * f / z, _MIN_EDGE_TOL_PX)
+            part = disc_parts_of(pix, regions.labels.shape[1], discs, tol_px)
             flat = new_labels.reshape(-1)
             flat[pix[part == 0]] = 0
             for k in range(len(discs)):
