@@ -123,6 +123,10 @@ class AreaCircle(Stage):
         """Most equal parts one box region may be split into at seams."""
         seam_max_turn_deg: float = Field(default=1.5, ge=0.0, le=10.0)
         """Seams are searched turned by up to this angle from the region's rectangle axes."""
+        seam_max_part_difference: float = Field(default=1.0, gt=0.0, le=1.0)
+        """Beyond the paper: a seam split is kept only when its parts' mean intensities differ by
+        at most this fraction of the brightest part's (identical cartons look alike; a carton whose
+        print changes at its middle is one carton); 1 disables the check."""
         seam_repeat_min_ncc: float = Field(default=0.0, ge=0.0, le=1.0)
         """Beyond the paper, 0 = off: a box region with no seam is still split into ``k`` equal
         parts when its print repeats with that period (identical cartons pressed together with no
@@ -268,7 +272,7 @@ class AreaCircle(Stage):
         seen_in_part = np.zeros(n, dtype=bool)  # product tops whose circle was found across dropouts
         seam_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.seam_min_side_m,
                              max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
-                             repeat_min_ncc=p.seam_repeat_min_ncc)
+                             repeat_min_ncc=p.seam_repeat_min_ncc, max_part_difference=p.seam_max_part_difference)
         product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m)  # a pack's products
         two_products = (regions.area_m2 >= 2 * p.rect_min_side_m ** 2) & (p.seam_min_span > 0)  # room to split
         disc_parts: list[tuple[int, np.ndarray]] = []

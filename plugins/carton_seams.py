@@ -14,6 +14,7 @@ Frames: pixel coordinates ``(u, v)`` of the capture; ``pix`` are flat indices ``
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -46,6 +47,9 @@ class SeamRule:
     """Most equal parts of one split."""
     max_turn_deg: float = 1.5
     """Seams are searched turned by up to this angle from the surface's rectangle axes."""
+    max_part_difference: float = 1.0
+    """Largest difference of the parts' mean intensities, as a fraction of the brightest part's
+    (identical cartons look alike); 1 disables the check."""
     repeat_min_ncc: float = 0.0
     """Normalised cross-correlation of every part's print with the first one's that splits a
     surface without a seam; 0 disables the repeated-print cue."""
@@ -112,16 +116,46 @@ def split_once(capture: Capture, shape: tuple[int, int], pix: np.ndarray, px_per
     min_side_px = rule.min_side_m * px_per_m
     if max(surface.extents) / 2 < min_side_px:
         return None
-    found = seam_cuts(capture, surface, min_side_px, rule)
+    accept = None
+    if rule.max_part_difference < 1.0:
+        values = capture.intensity.reshape(-1)[pix]
+
+        def accept(axis: np.ndarray, cuts: np.ndarray) -> bool:
+            return parts_look_alike(values, _parts(surface, axis, cuts), rule.max_part_difference)
+
+    found = seam_cuts(capture, surface, min_side_px, rule, accept)
     if found is None and rule.repeat_min_ncc > 0:
         found = repeat_cuts(capture, surface, min_side_px, px_per_m, rule)
     if found is None:
         return None
-    axis, cuts = found
+    return _parts(surface, *found)
+
+
+def _parts(surface: _Surface, axis: np.ndarray, cuts: np.ndarray) -> np.ndarray:
+    """Part 1..k per surface pixel for the cuts along ``axis`` (0 on a seam)."""
     t = surface.positions(axis)
     part = (np.searchsorted(cuts, t, side="right") + 1).astype(np.int64)
     part[(np.abs(t[:, None] - cuts[None, :]) < 0.5).any(axis=1)] = 0  # the seam pixels belong to no part
     return part
+
+
+def parts_look_alike(intensity: np.ndarray, part: np.ndarray, max_difference: float) -> bool:
+    """Whether the parts of a split have the same mean intensity within ``max_difference`` of
+    the brightest part's (identical cartons carry the same print, so the same mean however it is
+    laid out; a carton whose print changes at its middle does not split into two of them).
+
+    Parameters
+    ----------
+    intensity : (P,) intensity of the surface's pixels; part : (P,) part 1..k (0 = seam).
+    """
+    k = int(part.max())
+    count = np.bincount(part, minlength=k + 1)[1:]
+    total = np.bincount(part, weights=intensity, minlength=k + 1)[1:]
+    means = total[count > 0] / count[count > 0]
+    if means.size < 2:
+        return True
+    top = float(means.max())
+    return top <= 0 or (top - float(means.min())) <= max_difference * top
 
 
 def _surface(shape: tuple[int, int], pix: np.ndarray) -> _Surface | None:
@@ -140,8 +174,9 @@ def _surface(shape: tuple[int, int], pix: np.ndarray) -> _Surface | None:
     return _Surface(uu, vv, fu, fv, a0, b0, a1, b1, (cx, cy), (ra, rb), float(np.radians(ang)))
 
 
-def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
-              rule: SeamRule) -> tuple[np.ndarray, np.ndarray] | None:
+def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
+              accept: Callable[[np.ndarray, np.ndarray], bool] | None = None
+              ) -> tuple[np.ndarray, np.ndarray] | None:
     """``(axis, cuts)`` of the seams that split ``s`` into the most equal parts, with cuts as
     positions along ``axis`` from the rectangle centre (pixels), or None.
 
@@ -156,6 +191,8 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
     gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
     evidence = (cv2.magnitude(gx, gy) >= rule.contrast * _SCHARR_STEP) | ~capture.valid[s.b0:s.b1, s.a0:s.a1]
     evidence = cv2.dilate(evidence.astype(np.uint8), np.ones((3, 3), np.uint8))[s.fv, s.fu]
+    # ``accept(axis, cuts)`` may veto a candidate (parts that do not look alike); the next fewer
+    # parts of that turn are then tried
     seam_px = np.flatnonzero(evidence)
     best: tuple[int, float, np.ndarray, np.ndarray] | None = None  # (k, weakest seam, axis, cuts)
     turns = np.radians(np.arange(-rule.max_turn_deg, rule.max_turn_deg + 1e-9, _TURN_STEP_DEG))
@@ -185,7 +222,10 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float,
                 cuts, weakest = found[k]
                 if cuts[r] is not None:
                     if best is None or k > best[0] or weakest[r] > best[1]:
-                        best = (k, float(weakest[r]), s.axis(which, turn), cuts[r].astype(np.float64) + t0[r])
+                        candidate = (k, float(weakest[r]), s.axis(which, turn), cuts[r].astype(np.float64) + t0[r])
+                        if accept is not None and not accept(candidate[2], candidate[3]):
+                            continue
+                        best = candidate
                     break
     return None if best is None else (best[2], best[3])
 

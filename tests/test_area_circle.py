@@ -453,3 +453,27 @@ def test_circle_tolerance_is_never_below_a_pixel():
     r_px = 0.033 * 580.0 / 2.0
     found = out.details["circle"][np.array([lab == "product_top" for lab in out.labels])]
     np.testing.assert_allclose(found[:, 2], r_px, rtol=0.15)
+
+
+def test_a_carton_printed_in_two_bands_is_split_only_into_cartons_that_look_alike():
+    """Two identical 0.18 x 0.26 m cartons pressed together, each printed light on its left half
+    and dark on its right: the seam search sees three equal cuts (two print steps and the joint)
+    and splits into four quarters. With seam_max_part_difference the quarters do not look alike
+    (0.8 against 0.35), the two-part split at the joint does, and each carton is one box."""
+    cap, truth, regions = _two_cartons(seam=True)
+    inten = cap.intensity.copy()
+    x = np.arange(CAM.width)[None, :] - CAM.cx  # pixel columns from the joint
+    half_px = 0.09 * CAM.fx / (2.8 - 0.4)
+    left_band = ((x > -2 * half_px) & (x < -half_px)) | ((x > 0) & (x < half_px))
+    inten = np.where((truth > 0) & left_band, 0.8, np.where(truth > 0, 0.35, inten)).astype(np.float32)
+    inten[:, int(round(CAM.cx)) - 1:int(round(CAM.cx)) + 1] *= 0.4
+    cap = Capture(intensity=inten, points=cap.points, camera=cap.camera)
+    params = dict(seam_min_span=0.8, seam_min_side_m=0.08)  # quarters of 9 cm are allowed
+    plain = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
+    assert list(plain.labels).count("box") == 4
+    alike = AreaCircle(AreaCircle.Params(**params, seam_max_part_difference=0.3)).classify(cap, regions)
+    boxes = [int(r) for r, lab in zip(alike.regions.ids, alike.labels, strict=True) if lab == "box"]
+    assert len(boxes) == 2
+    for b in boxes:
+        part = alike.regions.labels == b
+        assert max((part & (truth == j)).sum() / (part | (truth == j)).sum() for j in (1, 2)) > 0.9
