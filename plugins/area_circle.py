@@ -18,13 +18,17 @@ Rules, in order:
    the scene (floor and pallet deck), so a deck-board end sticking out from under a box, whose
    own border is mostly floor, is caught by the level of the other boards, while a box top in a
    well between taller boxes higher up never defines a level for its whole layer.
-2. ``box``: area at least ``box_min_area_m2``.
+2. ``box``: area at least ``box_min_area_m2``. Beyond the paper, with ``touching_discs``, a box
+   region that fills little of its minimum-area rectangle and is two or more equal touching
+   circles of product-top radius (:mod:`plugins.touching_discs`) becomes that many product tops;
+   box regions are split at seams into identical cartons (:mod:`plugins.carton_seams`).
 3. ``product_top`` / ``noise``: smaller regions are searched for a circle. Region holes are
    filled first (a paper-roll top is a ring, a can lid may be split into rim and panel), so the
    outline is the outer circle; ``cv2.HoughCircles`` runs on the filled mask of the region's crop
    with the metric radius range, and a least-squares (Kasa) fit of the outer contour is the
    fallback. A circle is accepted only when the outline follows it (``circle_min_edge_support``
-   of its circumference within ``circle_edge_tol_m`` of the outline) and the region fills it
+   of its circumference within ``circle_edge_tol_m`` of the outline, never less than one pixel)
+   and the region fills it
    (``circle_min_coverage``), so an inscribed circle of an irregular film blob is rejected. The
    product top keeps only its pixels inside the circle. Product tops with concentric circles
    (a lid's rim and its recessed panel) are merged into the outer one.
