@@ -69,8 +69,9 @@ def find_duplicates(items: Sequence[Item], min_shared: float, same_level_m: floa
             inside = shared_fraction(items[i], items[k])
             if inside < min_shared:
                 continue
-            if shared_fraction(items[k], items[i]) >= min_shared and scores[i] > scores[k]:
-                dropped[k] = (i, shared_fraction(items[k], items[i]))  # the same face: better fit wins
+            back = shared_fraction(items[k], items[i])
+            if back >= min_shared and scores[i] > scores[k]:
+                dropped[k] = (i, back)  # the same face found twice: the better fit wins
                 kept.remove(k)
                 for j, (by, frac) in list(dropped.items()):
                     if by == k and j != k:

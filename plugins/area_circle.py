@@ -55,8 +55,7 @@ from framework.types import Camera, Capture, Classification, Regions
 from plugins.carton_seams import SeamRule, split_at_seams
 from plugins.circle_evidence import circle_evidence, hole_filled, outline_distance
 from plugins.intensity_tops import IntensityCircleRule, intensity_circles
-from plugins.touching_discs import DiscRule, touching_discs
-from plugins.touching_discs import disc_parts as disc_parts_of
+from plugins.touching_discs import DiscRule, disc_parts, touching_discs
 
 BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
 CURVED = "curved"
@@ -202,13 +201,17 @@ class AreaCircle(Stage):
                                  f"circle_max_radius_m ({self.circle_max_radius_m})")
             return self
 
+    def _edge_tol_px(self, regions: Regions, i: int, f: float) -> float:
+        """The circle outline tolerance of region ``i`` in pixels (never below one pixel)."""
+        return max(self.params.circle_edge_tol_m * f / float(regions.centroid[i, 2]), _MIN_EDGE_TOL_PX)
+
     def _touching_discs(self, regions: Regions, i: int, f: float) -> np.ndarray | None:
         """(K, 3) u, v, r_px (image) of the equal touching product tops region ``i`` is made of, or None."""
         p = self.params
         z = float(regions.centroid[i, 2])
         if not np.isfinite(z) or z <= 0:
             return None
-        tol = max(p.circle_edge_tol_m * f / z, _MIN_EDGE_TOL_PX)
+        tol = self._edge_tol_px(regions, i, f)
         mask, filled, a0, b0 = _filled_crop(regions, int(regions.ids[i]), max(3, int(np.ceil(tol)) + 2))
         discs = touching_discs(mask, filled, (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z), tol,
                                DiscRule())
@@ -279,7 +282,7 @@ class AreaCircle(Stage):
                              repeat_min_ncc=p.seam_repeat_min_ncc, max_part_difference=p.seam_max_part_difference)
         product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m)  # a pack's products
         two_products = (regions.area_m2 >= 2 * p.rect_min_side_m ** 2) & (p.seam_min_span > 0)  # room to split
-        disc_parts: list[tuple[int, np.ndarray]] = []
+        disc_regions: list[tuple[int, np.ndarray]] = []  # box regions made of touching discs
         for i in range(n):
             if support[i]:
                 labels[i] = SUPPORT
@@ -287,7 +290,7 @@ class AreaCircle(Stage):
                 labels[i] = BOX
                 discs = self._touching_discs(regions, i, f) if p.touching_discs and level[i] else None
                 if discs is not None:
-                    disc_parts.append((i, discs))
+                    disc_regions.append((i, discs))
                     continue
                 if p.seam_min_span > 0:
                     seam_parts.append(i)
@@ -300,7 +303,7 @@ class AreaCircle(Stage):
                 if not np.isfinite(z) or z <= 0:
                     continue
                 rng = (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z)
-                tol_px = max(p.circle_edge_tol_m * f / z, _MIN_EDGE_TOL_PX)
+                tol_px = self._edge_tol_px(regions, i, f)
                 circ = find_circle(regions, int(regions.ids[i]), rng, tol_px,
                                    p.circle_min_edge_support, p.circle_min_coverage) if stands_out[i] else None
                 if circ is None and p.circle_dropouts and stands_out[i]:
@@ -335,31 +338,18 @@ class AreaCircle(Stage):
                 if not all(pixels_are_rectangle(regions.labels.shape, pix[part == k], side_px, p.rect_max_aspect,
                                                 p.rect_min_fill) for k in range(1, int(part.max()) + 1)):
                     continue
-            flat = new_labels.reshape(-1)
-            flat[pix[part == 0]] = 0  # the seam itself belongs to no carton
-            for k in range(1, int(part.max()) + 1):
-                flat[pix[part == k]] = next_id
-                labels.append(part_label)
-                circles = np.vstack([circles, np.full((1, 3), np.nan)])
-                higher = np.append(higher, higher[i])
-                split_ids.append(next_id)
-                next_id += 1
-            split_ids.append(int(regions.ids[i]))
-        for i, discs in disc_parts:
-            z = float(regions.centroid[i, 2])
+            k_parts = int(part.max())
+            next_id = _write_parts(new_labels, pix, part, k_parts, next_id, split_ids, int(regions.ids[i]))
+            labels.extend([part_label] * k_parts)
+            circles = np.vstack([circles, np.full((k_parts, 3), np.nan)])
+            higher = np.append(higher, np.full(k_parts, higher[i]))
+        for i, discs in disc_regions:
             pix = regions.pixels(int(regions.ids[i]))
-            tol_px = max(p.circle_edge_tol_m * f / z, _MIN_EDGE_TOL_PX)
-            part = disc_parts_of(pix, regions.labels.shape[1], discs, tol_px)
-            flat = new_labels.reshape(-1)
-            flat[pix[part == 0]] = 0
-            for k in range(len(discs)):
-                flat[pix[part == k + 1]] = next_id
-                labels.append(PRODUCT_TOP)
-                circles = np.vstack([circles, discs[k][None, :]])
-                higher = np.append(higher, higher[i])
-                split_ids.append(next_id)
-                next_id += 1
-            split_ids.append(int(regions.ids[i]))
+            part = disc_parts(pix, regions.labels.shape[1], discs, self._edge_tol_px(regions, i, f))
+            next_id = _write_parts(new_labels, pix, part, len(discs), next_id, split_ids, int(regions.ids[i]))
+            labels.extend([PRODUCT_TOP] * len(discs))
+            circles = np.vstack([circles, discs])
+            higher = np.append(higher, np.full(len(discs), higher[i]))
         seen_extra: list[int] = []  # positions (in labels) of tops found in the intensity image
         if p.intensity_circles and n:
             split_ids, next_id = self._add_intensity_tops(capture, regions, new_labels, labels, circles, split_ids,
@@ -387,6 +377,21 @@ class AreaCircle(Stage):
                    "area_m2": refined.area_m2,
                    "border_higher_frac": higher[idx] if idx.size else np.zeros(0)}
         return Classification(regions=refined, labels=out_labels, details=details)
+
+
+def _write_parts(new_labels: np.ndarray, pix: np.ndarray, part: np.ndarray, k_parts: int, next_id: int,
+                 split_ids: list[int], rid: int) -> int:
+    """Write the parts 1..``k_parts`` of region ``rid`` (its pixels ``pix``) into ``new_labels``
+    as new regions ``next_id``.. (part 0, a seam, to no region), recording every changed id in
+    ``split_ids``; returns the next free id."""
+    flat = new_labels.reshape(-1)
+    flat[pix[part == 0]] = 0  # the seam itself belongs to no part
+    for k in range(1, k_parts + 1):
+        flat[pix[part == k]] = next_id
+        split_ids.append(next_id)
+        next_id += 1
+    split_ids.append(rid)
+    return next_id
 
 
 def border_higher_fraction(capture: Capture, regions: Regions, ring_m: float, step_m: float,

@@ -185,14 +185,13 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
     their union), in which at least ``min_span`` of the pixels show a luminance step of
     ``contrast`` or a depth dropout within one pixel; a band only counts where the surface is at
     least half its widest, and that stands out from the bands around it (dense print shows
-    evidence everywhere)."""
+    evidence everywhere). ``accept(axis, cuts)``, when given, may veto a candidate (parts that do
+    not look alike); that turn then tries fewer parts."""
     crop = np.ascontiguousarray(capture.intensity[s.b0:s.b1, s.a0:s.a1], dtype=np.float32)
     gx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
     gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
     evidence = (cv2.magnitude(gx, gy) >= rule.contrast * _SCHARR_STEP) | ~capture.valid[s.b0:s.b1, s.a0:s.a1]
     evidence = cv2.dilate(evidence.astype(np.uint8), np.ones((3, 3), np.uint8))[s.fv, s.fu]
-    # ``accept(axis, cuts)`` may veto a candidate (parts that do not look alike); the next fewer
-    # parts of that turn are then tried
     seam_px = np.flatnonzero(evidence)
     best: tuple[int, float, np.ndarray, np.ndarray] | None = None  # (k, weakest seam, axis, cuts)
     turns = np.radians(np.arange(-rule.max_turn_deg, rule.max_turn_deg + 1e-9, _TURN_STEP_DEG))
