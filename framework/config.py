@@ -124,6 +124,16 @@ class DuplicatesSpec(_Strict):
     """Top faces closer than this along the normal are at the same height, metres."""
 
 
+class ImageBorderSpec(_Strict):
+    """Not offering items cut by the edge of the view (see ``framework.image_border``)."""
+
+    enabled: bool = True
+    """Reject an item whose top face reaches the image border: only part of it is seen."""
+    margin_m: float = Field(default=0.005, ge=0.0, le=0.5)
+    """Width of the band along the border (metres at the face's depth, at least one pixel)
+    that a fully seen face stays clear of."""
+
+
 class PipelineConfig(_Strict):
     """A whole pipeline: segmenter, classifier and one route per classifier label."""
 
@@ -143,6 +153,8 @@ class PipelineConfig(_Strict):
     """Camera mounting and pallet region of interest of this cell."""
     duplicates: DuplicatesSpec = Field(default_factory=DuplicatesSpec)
     """Items that share one top face: the duplicate is dropped with a reason."""
+    image_border: ImageBorderSpec = Field(default_factory=ImageBorderSpec)
+    """Items cut by the edge of the view: rejected with a reason."""
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ from framework.config import LoadedConfig, load_config
 from framework.duplicates import find_duplicates
 from framework.errors import StageError
 from framework.graph import RoutingGraph, build_graph
+from framework.image_border import border_overlap_px
 from framework.memory import retain_freed_memory
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.registry import StageRegistry
@@ -152,6 +153,8 @@ class Engine:
 
         items, rejected = self._apply_roi(items)
         failures.extend(rejected)
+        items, rejected = self._reject_at_border(items, capture)
+        failures.extend(rejected)
         items, rejected = self._drop_duplicates(items)
         failures.extend(rejected)
         items.sort(key=lambda it: float(it.center[2]))
@@ -179,6 +182,23 @@ class Engine:
                 rejected.append(PoseFailure(
                     f"outside the cell's region of interest: centre at pallet ({p[0]:.3f}, {p[1]:.3f}, "
                     f"{p[2]:.3f}) m", region_ids=it.region_ids, label=it.label, stages=it.stages))
+        return kept, rejected
+
+    def _reject_at_border(self, items: list[Item], capture: Capture) -> tuple[list[Item], list[PoseFailure]]:
+        """Reject items whose top face reaches the image border (only part of it is seen)."""
+        spec = self.loaded.config.image_border
+        if not spec.enabled or not items:
+            return items, []
+        kept, rejected = [], []
+        for it in items:
+            over = border_overlap_px(it, capture.camera, spec.margin_m)
+            if over is None:
+                kept.append(it)
+                continue
+            rejected.append(PoseFailure(
+                f"cut by the image border: its top face reaches {over:.1f} px into the "
+                f"{spec.margin_m * 1000:g} mm band along the edge, so only part of it is seen",
+                region_ids=it.region_ids, label=it.label, stages=it.stages))
         return kept, rejected
 
     def _drop_duplicates(self, items: list[Item]) -> tuple[list[Item], list[PoseFailure]]:
