@@ -134,6 +134,16 @@ class ImageBorderSpec(_Strict):
     that a fully seen face stays clear of."""
 
 
+class PhotometricSpec(_Strict):
+    """Lifting a dim intensity image before the stages (see ``framework.photometric``)."""
+
+    min_bright_level: float = Field(default=0.35, ge=0.0, le=1.0)
+    """An image whose ``percentile`` intensity is below this (a 10- or 12-bit sensor written
+    to a 16-bit PNG, a dim exposure) is scaled up to reach it; 0 turns it off."""
+    percentile: float = Field(default=99.5, gt=50.0, le=100.0)
+    """Which percentile of the intensity is the image's bright end."""
+
+
 class PipelineConfig(_Strict):
     """A whole pipeline: segmenter, classifier and one route per classifier label."""
 
@@ -155,6 +165,8 @@ class PipelineConfig(_Strict):
     """Items that share one top face: the duplicate is dropped with a reason."""
     image_border: ImageBorderSpec = Field(default_factory=ImageBorderSpec)
     """Items cut by the edge of the view: rejected with a reason."""
+    photometric: PhotometricSpec = Field(default_factory=PhotometricSpec)
+    """A dim intensity image is lifted to a usable level before the stages."""
 
 
 @dataclass(frozen=True)

@@ -17,6 +17,7 @@ from framework.errors import StageError
 from framework.graph import RoutingGraph, build_graph
 from framework.image_border import border_overlap_px
 from framework.memory import retain_freed_memory
+from framework.photometric import normalised_capture
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.registry import StageRegistry
 from framework.types import Capture, Classification, Group, Grouping, Item, PoseFailure, Regions, Result
@@ -104,6 +105,7 @@ class Engine:
         g = self.graph
         timing = dict.fromkeys(TIMING_KEYS, 0.0)
         t_start = time.perf_counter()
+        capture, _ = normalised_capture(capture, cfg.photometric.percentile, cfg.photometric.min_bright_level)
         self.pm.hook.depal_run_start(capture=capture, context=ctx)
 
         regions, ms = self._call("segment", g.segmenter, ctx, capture, None, g.segmenter.segment, capture)

@@ -283,10 +283,14 @@ def load_capture(scene_dir: str | Path) -> Capture:
 
 def write_capture(scene_dir: str | Path, capture: Capture, sensor: str = "", overwrite: bool = False,
                   intensity_bits: int = 8) -> Path:
-    """Write a capture directory with ``points.npy`` and an 8- or 16-bit ``intensity.png``."""
+    """Write a capture directory with ``points.npy`` and an ``intensity.png``: 8-bit for
+    ``intensity_bits`` 8, else 16-bit holding values up to ``2**intensity_bits - 1`` (10 and 12
+    as sensors of that depth write them, 16 the full range)."""
+    if intensity_bits not in (8, 10, 12, 16):
+        raise ValueError(f"intensity_bits must be 8, 10, 12 or 16, got {intensity_bits}")
     scene_dir = Path(scene_dir)
     scene_dir.mkdir(parents=True, exist_ok=True)
-    scale, dtype = (255.0, np.uint8) if intensity_bits == 8 else (65535.0, np.uint16)
+    scale, dtype = float(2 ** intensity_bits - 1), (np.uint8 if intensity_bits == 8 else np.uint16)
     img = np.clip(np.round(capture.intensity * scale), 0, scale).astype(dtype)
 
     def _png(p: Path) -> None:

@@ -260,3 +260,9 @@ def test_outputs_get_the_usual_file_mode(tmp_path):
 
     out = write_result(tmp_path / "r.json", make_result())
     assert stat.S_IMODE(os.stat(out).st_mode) == default_file_mode()  # not mkstemp's 0600
+
+
+def test_write_capture_refuses_an_unknown_intensity_depth(tmp_path):
+    with pytest.raises(ValueError, match="intensity_bits must be 8, 10, 12 or 16"):
+        write_capture(tmp_path / "w", make_capture(), intensity_bits=14)
+    assert not (tmp_path / "w").exists()

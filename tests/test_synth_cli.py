@@ -125,3 +125,20 @@ def test_table1_mix_follows_the_paper_category_shares() -> None:
     assert n / 175 > 8
     for cat, target in TABLE1_ITEMS.items():
         assert abs(counts[cat] / total - target / sum(TABLE1_ITEMS.values())) < 0.05, cat
+
+
+def test_intensity_bits_write_what_sensors_of_that_depth_write(tmp_path: Path) -> None:
+    import cv2
+
+    images = {}
+    for bits in (8, 12):
+        out = tmp_path / f"b{bits}"
+        assert main(["synth", "--out", str(out), "--scenes", "1", "--seed", "2", "--intensity-bits", str(bits),
+                     *FAST]) == 0
+        images[bits] = cv2.imread(str(out / "scene-0000" / "intensity.png"), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_array_equal(np.load(out / "scene-0000" / "points.npy"),
+                                      np.load(tmp_path / "b8" / "scene-0000" / "points.npy"))
+    assert images[8].dtype == np.uint8 and images[12].dtype == np.uint16
+    assert 0 < int(images[12].max()) <= 4095  # a 12-bit range in a 16-bit file
+    # the same image, quantised to 12 instead of 8 bits
+    np.testing.assert_allclose(images[12] / 4095.0, images[8] / 255.0, atol=0.5 / 255 + 0.5 / 4095)

@@ -37,6 +37,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layout", metavar="FILE.yaml", help="render this exact hand-written layout")
     p.add_argument("--scale", type=float, default=1.0, metavar="F",
                    help="image size factor, e.g. 0.25 for quick tests (default 1)")
+    p.add_argument("--intensity-bits", type=int, default=8, choices=(8, 10, 12, 16), metavar="B",
+                   help="intensity depth: 8 (8-bit PNG, default), 16, or 10/12 (a 16-bit PNG holding "
+                        "values up to 2^B - 1, as such sensors write)")
     p.add_argument("--preview", action="store_true", help="also write preview.png per scene")
     p.add_argument("--overwrite", action="store_true", help="replace existing scene directories' files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -81,7 +84,8 @@ def main(args: argparse.Namespace) -> int:
     for i, d in progress(list(zip(range(args.start, args.start + n), dirs, strict=True)), label="synth",
                          enabled=not args.quiet):
         scene = source.generate(i)
-        write_capture(d, scene.capture, sensor=scene.sensor, overwrite=args.overwrite)
+        write_capture(d, scene.capture, sensor=scene.sensor, overwrite=args.overwrite,
+                      intensity_bits=args.intensity_bits)
         write_gt(d / "gt.json", list(scene.ground_truth), overwrite=args.overwrite)
         text = scene.layout_text
         atomic_write(d / "layout.yaml", lambda p, t=text: p.write_text(t, encoding="utf-8"), overwrite=args.overwrite)
