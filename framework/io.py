@@ -221,6 +221,25 @@ def sanitize_points(points: np.ndarray) -> np.ndarray:
     return pts
 
 
+_MM_DEPTHS = (MAX_ABS_COORD_M, 1e5)
+"""Depths in this range, in "metres", are 1-100 m written in millimetres."""
+
+
+def check_metres(points: np.ndarray, path: Path, field: str) -> None:
+    """Refuse geometry that is evidently in millimetres: most measured depths between 1 000
+    and 100 000 (a sensor 1-100 m away, in mm), none of them a plausible depth in metres. Sensor
+    garbage (a few absurd values among metres, or 1e9 everywhere) is left to :func:`sanitize_points`."""
+    with np.errstate(invalid="ignore"):
+        z = points[..., 2][np.isfinite(points).all(axis=-1)] if points.ndim == 3 else points[np.isfinite(points)]
+        z = z[z > 0]
+    if z.size == 0:
+        return
+    in_mm = (z > _MM_DEPTHS[0]) & (z <= _MM_DEPTHS[1])
+    if in_mm.mean() >= 0.9 and not (z <= _MM_DEPTHS[0]).any():
+        raise CaptureError(path, f"depths are {float(np.median(z)):.0f} (median): these look like millimetres, "
+                           "but FORMATS.md wants metres (divide by 1000, or write depth.png in mm)", field)
+
+
 def load_capture(scene_dir: str | Path) -> Capture:
     """Read a capture directory (FORMATS.md section 1)."""
     scene_dir = Path(scene_dir)
@@ -260,6 +279,7 @@ def load_capture(scene_dir: str | Path) -> Capture:
             raise CaptureError(geo_path, f"dtype must be float32, got {pts.dtype}", "points")
         if pts.shape != (*hw, 3):
             raise CaptureError(geo_path, f"shape must be ({cam.height}, {cam.width}, 3), got {pts.shape}", "points")
+        check_metres(pts, geo_path, "points")
         points = sanitize_points(pts)
     else:
         geo_path = scene_dir / meta["depth"]
@@ -267,6 +287,7 @@ def load_capture(scene_dir: str | Path) -> Capture:
             depth = _read_npy(geo_path, "depth")
             if depth.dtype != np.float32:
                 raise CaptureError(geo_path, f"dtype must be float32, got {depth.dtype}", "depth")
+            check_metres(depth, geo_path, "depth")
         elif geo_path.suffix == ".png":
             raw = _read_png(geo_path, "depth")
             if raw.dtype != np.uint16 or raw.ndim != 2:

@@ -266,3 +266,21 @@ def test_write_capture_refuses_an_unknown_intensity_depth(tmp_path):
     with pytest.raises(ValueError, match="intensity_bits must be 8, 10, 12 or 16"):
         write_capture(tmp_path / "w", make_capture(), intensity_bits=14)
     assert not (tmp_path / "w").exists()
+
+
+@pytest.mark.parametrize("geometry", ["points", "depth_npy"])
+def test_geometry_in_millimetres_is_refused_with_the_reason(tmp_path, geometry):
+    write_scene(tmp_path / "s", geometry)
+    name = "points.npy" if geometry == "points" else "depth.npy"
+    arr = np.load(tmp_path / "s" / name)
+    np.save(tmp_path / "s" / name, (arr * 1000.0).astype(np.float32))  # a sensor 2-3 m away, in mm
+    expect(name, "look like millimetres", lambda: load_capture(tmp_path / "s"))
+    np.save(tmp_path / "s" / name, arr)  # metres
+    n_valid = int(load_capture(tmp_path / "s").valid.sum())
+    arr = arr.copy()
+    if arr.ndim == 3:
+        arr[1, 1, 2] = 5000.0  # one absurd value among metres: garbage, not millimetres
+    else:
+        arr[1, 1] = 5000.0
+    np.save(tmp_path / "s" / name, arr)
+    assert int(load_capture(tmp_path / "s").valid.sum()) == n_valid - 1
