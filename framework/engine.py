@@ -198,8 +198,8 @@ class Engine:
                 kept.append(it)
                 continue
             rejected.append(PoseFailure(
-                f"cut by the image border: its top face reaches {over:.1f} px into the "
-                f"{spec.margin_m * 1000:g} mm band along the edge, so only part of it is seen",
+                f"cut by the image border: its top face comes within {spec.margin_m * 1000:g} mm of the edge "
+                f"of the view ({over:.1f} px past that margin), so only part of it is seen",
                 region_ids=it.region_ids, label=it.label, stages=it.stages))
         return kept, rejected
 
