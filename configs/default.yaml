@@ -59,6 +59,7 @@ routes:
         lattice_prior: true      # beyond the paper: split a pack whose lattice is a whole multiple
                                  # of the lattice other packs of its spacing show (packs pressed together)
         lattice_min_support: 2   # ... shown by two packs at least (one pack seen in part is no pack size)
+        lattice_min_side: 2      # ... and at least two products wide (a single row cuts no pack into rows)
         fragment_max_rel: 0.35   # beyond the paper: tops closer than 0.35 x the spacing are pieces of one top
         row_gap_split: true      # beyond the paper: cut between lattice rows whose crossing edges are all
                                  # longer (a gap of a few mm between packs, inside the 5% / 4 mm tolerance)

@@ -349,6 +349,10 @@ class SurfaceGraphGrouper(Stage):
         rim) stay, a noisy sensor's depth errors go."""
         lattice_min_support: int = Field(default=1, ge=1)
         """Packs that must show a lattice before it is used to split others (``lattice_prior``)."""
+        lattice_min_side: int = Field(default=1, ge=1, le=10)
+        """Products along the shorter side of a lattice before it is used to split others
+        (``lattice_prior``): 2 keeps a single row (a pack seen only in part, a fragment) from
+        cutting complete packs into rows."""
         fragment_max_rel: float = Field(default=0.0, ge=0.0, lt=1.0)
         """Beyond the paper, 0 = off: tops of one layer closer than this fraction of the layer's
         median nearest-neighbour spacing are pieces of one product top (a speckled lid segmented
@@ -626,7 +630,8 @@ class SurfaceGraphGrouper(Stage):
                 shapes = [tuple(sorted(lat[j][0])) for j in same]
                 # a lattice that another pack shows is a pack size, not packs pressed together
                 if tuple(sorted(lat[i][0])) not in shapes:
-                    units = sorted({u for u in shapes if u[0] * u[1] >= 2 and shapes.count(u) >= p.lattice_min_support},
+                    units = sorted({u for u in shapes if u[0] * u[1] >= 2 and u[0] >= p.lattice_min_side
+                                    and shapes.count(u) >= p.lattice_min_support},
                                    key=lambda d: -(d[0] * d[1]))
                     parts = lattice_split(lat[i][0], lat[i][1], units)
             if parts is None:

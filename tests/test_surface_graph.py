@@ -204,6 +204,21 @@ def test_lattice_prior_keeps_a_pack_size_that_another_pack_shows():
     assert sorted(len(g.region_ids) for g in out.groups) == [6, 12, 12]
 
 
+@pytest.mark.parametrize("min_side,sizes", [(1, [3, 3, 3, 3, 3]), (2, [3, 12])])
+def test_a_single_row_does_not_cut_a_complete_pack_into_rows(min_side, sizes):
+    """A 1x3 row (the visible part of a pack under another) beside a complete 3x4 pack of the
+    same cans: as a lattice unit it would cut the pack into four rows of three."""
+    cam = sb.camera(480, 320, fx=500.0)
+    row = sb.pack(-0.35, 0.0, 3, 1, CAN_S, 0.015, 0.30)
+    pack = sb.pack(0.15, 0.0, 3, 4, CAN_S, 0.015, 0.30)
+    scene = sb.Scene(discs=row + pack)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    params = SurfaceGraphGrouper.Params(lattice_prior=True, lattice_min_side=min_side)
+    out = SurfaceGraphGrouper(params).group(cap, regions, tuple(int(r) for r in regions.ids))
+    assert sorted(len(g.region_ids) for g in out.groups) == sizes
+
+
 def _rect_pack(x: float, y: float, rows: int, cols: int, sx: float, sy: float, height_m: float = 0.3):
     """A rows x cols grid of small carton tops (drawn as 12 mm discs) at spacings sx x sy."""
     return [sb.Disc(x + (j - (cols - 1) / 2) * sx, y + (i - (rows - 1) / 2) * sy, 0.012, height_m)
