@@ -110,6 +110,10 @@ class AreaCircle(Stage):
         product_max_tilt_deg: float = Field(default=20.0, ge=0.0, le=90.0)
         """A product top (cap, lid, roll end) is flat and level: its normal lies within this angle
         of "up"; sloped fragments (bottle shoulders, film folds) are noise."""
+        drop_tops_below_tops: bool = False
+        """Beyond the paper: a product top's circle that encloses the circle of a product top at
+        least ``support_step_m`` higher is a lower part of that product (a bottle's shoulder
+        ring around its cap, seen by a precise sensor), not a top: it becomes noise."""
         product_min_lower_frac: float = Field(default=0.1, ge=0.0, le=1.0)
         """A product top stands out: at least this fraction of its border ring drops below it
         (shoulders, gaps between products); fragments lying among higher tops do not."""
@@ -322,6 +326,10 @@ class AreaCircle(Stage):
                         product_parts.append(i)  # ... or several pressed together, split where seams show
                 elif p.product_seam_split and two_products[i]:
                     product_parts.append(i)
+        if p.drop_tops_below_tops:
+            for i in np.flatnonzero(tops_below_tops(circles, regions.centroid @ up, labels, p.support_step_m)):
+                labels[i] = NOISE
+                circles[i] = np.nan
         new_labels = refine_product_tops(regions, labels, circles, p.concentric_tol_m * f
                                                / np.maximum(regions.centroid[:, 2], 1e-6))
         split_ids: list[int] = []
@@ -865,6 +873,31 @@ def is_filled_rectangle(filled: np.ndarray, side_px: tuple[float, float], max_as
     if not (side_px[0] <= short and long_ <= side_px[1] and long_ <= max_aspect * short):
         return False
     return float(np.count_nonzero(filled)) / (short * long_) >= min_fill
+
+
+def tops_below_tops(circles: np.ndarray, heights: np.ndarray, labels: list[str], step_m: float) -> np.ndarray:
+    """(N,) bool: product tops whose circle encloses the circle of a product top at least
+    ``step_m`` higher (nothing of a product is above its top: the enclosing ring is a lower
+    part of the product whose top it encloses, e.g. a bottle's shoulder around its cap).
+
+    Parameters
+    ----------
+    circles : (N, 3) u, v, r_px in the image (NaN where none).
+    heights : (N,) region heights along "up", metres.
+    labels : N labels; only ``product_top`` regions with a circle take part.
+    """
+    top = np.array([lab == PRODUCT_TOP for lab in labels], bool) & np.isfinite(circles[:, 2]) & np.isfinite(heights)
+    idx = np.flatnonzero(top)
+    out = np.zeros(len(labels), dtype=bool)
+    if idx.size < 2:
+        return out
+    c, h = circles[idx], heights[idx]
+    d = np.hypot(c[:, None, 0] - c[None, :, 0], c[:, None, 1] - c[None, :, 1])  # [a, b] centre distance, px
+    encloses = d + c[None, :, 2] <= c[:, None, 2]  # [a, b]: b's circle lies inside a's
+    higher = h[None, :] - h[:, None] >= step_m  # [a, b]: b is at least step_m above a
+    np.fill_diagonal(encloses, False)
+    out[idx[(encloses & higher).any(axis=1)]] = True
+    return out
 
 
 def refine_product_tops(regions: Regions, labels: list[str], circles: np.ndarray,
