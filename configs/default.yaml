@@ -15,6 +15,8 @@ segmenter:
                                  # boundary, not a speckle to bridge (RGB-D box edges over the floor)
     dark_bridge_window_m: 0.05   # beyond the paper: over dark pixels, dropouts are bridged in a 5 cm window
                                  # (a black carton returns depth only in blobs)
+    crease_depth_m: 0.002        # the curvature that counts as a certain crease, when the sensor's own noise
+                                 # is lower (a noise-free sensor sees shrink film lying 1-5 mm above a top)
 
 classifier:
   plugin: area_circle

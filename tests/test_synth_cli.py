@@ -142,3 +142,22 @@ def test_intensity_bits_write_what_sensors_of_that_depth_write(tmp_path: Path) -
     assert 0 < int(images[12].max()) <= 4095  # a 12-bit range in a 16-bit file
     # the same image, quantised to 12 instead of 8 bits
     np.testing.assert_allclose(images[12] / 4095.0, images[8] / 255.0, atol=0.5 / 255 + 0.5 / 4095)
+
+
+def test_the_ideal_sensor_measures_every_visible_pixel_exactly(tmp_path: Path) -> None:
+    out = {}
+    for sensor in ("ideal", "structured_light"):
+        assert main(["synth", "--out", str(tmp_path / sensor), "--scenes", "1", "--seed", "5", "--sensor", sensor,
+                     *FAST]) == 0
+        out[sensor] = load_capture(tmp_path / sensor / "scene-0000")
+
+    def floor_residual_mm(cap) -> float:
+        pts = cap.points[cap.valid].astype(np.float64)
+        floor = pts[pts[:, 2] > np.percentile(pts[:, 2], 97)]  # the farthest points: the floor
+        a = np.c_[floor[:, :2], np.ones(len(floor))]
+        coef, *_ = np.linalg.lstsq(a, floor[:, 2], rcond=None)
+        return float(np.abs(a @ coef - floor[:, 2]).max() * 1000)
+
+    ideal, real = out["ideal"], out["structured_light"]
+    assert ideal.valid.mean() > real.valid.mean() and ideal.valid.mean() > 0.95
+    assert floor_residual_mm(ideal) < 0.05 < floor_residual_mm(real)  # no depth noise at all

@@ -101,6 +101,16 @@ SENSOR_PROFILES: dict[str, SensorProfile] = {p.name: p for p in (
         min_signal=0.08, specular_dropout=0.9, depth_edge_m=0.02, mixed_pixel_prob=0.5, edge_smooth_px=2,
         edge_hole_prob=0.45, outlier_frac=1e-4, projector_light=False, ambient=0.8, intensity_noise=0.015,
         misregistration_px=(1.0, 2.0)),
+    SensorProfile(
+        name="ideal",
+        description="a perfect depth camera at the structured-light head's place: every visible pixel measured "
+                    "exactly (no noise, dropouts, shadows or mixed pixels), room-lit intensity without read noise; "
+                    "to check the method apart from sensor effects",
+        resolutions_px=((1280, 1024),), focal_px=(2030.0,), distance_range_m=(2.4, 3.2), max_tilt_deg=3.0,
+        max_range_m=10.0, baseline_m=0.0, noise_k_per_m=0.0, noise_rel=0.0, noise_corr_px=0.0,
+        noise_corr_share=0.0, grazing_limit_deg=89.9, grazing_ramp_deg=0.1, min_signal=1e-6,
+        specular_dropout=0.0, depth_edge_m=0.015, mixed_pixel_prob=0.0, edge_smooth_px=0, edge_hole_prob=0.0,
+        outlier_frac=0.0, projector_light=False, ambient=0.8, intensity_noise=0.0),
 )}
 """Every sensor profile ``depal synth --sensor`` knows."""
 
