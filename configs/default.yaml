@@ -65,6 +65,8 @@ routes:
         lattice_min_support: 2   # ... shown by two packs at least (one pack seen in part is no pack size)
         lattice_min_side: 2      # ... and at least two products wide (a single row cuts no pack into rows)
         fragment_max_rel: 0.35   # beyond the paper: tops closer than 0.35 x the spacing are pieces of one top
+        min_area_rel: 0.35       # beyond the paper: a top under 0.35 x the area of each of its 3 nearest tops lies
+                                 # between products (film in the gap between four cans): dropped
         row_gap_split: true      # beyond the paper: cut between lattice rows whose crossing edges are all
                                  # longer (a gap of a few mm between packs, inside the 5% / 4 mm tolerance)
         bridge_split: true       # ... and at a lone edge between two parts, shifted or lengthened (packs misaligned)

@@ -369,6 +369,11 @@ class SurfaceGraphGrouper(Stage):
         """``row_gap_split``: smallest median sideways shift of the edges across a row boundary
         (two packs misaligned by that much), metres; above the ~4 mm by which the centres of one
         column of shiny lids can be biased together."""
+        min_area_rel: float = Field(default=0.0, ge=0.0, lt=1.0)
+        """Beyond the paper, 0 = off: a top (with the pieces merged into it) smaller than this
+        fraction of each of its ``_AREA_NEIGHBOURS`` nearest tops in its layer is not a product
+        but what lies between products (the film or gap between four cans, which a fine sensor
+        resolves): it is dropped from the layer before edges are drawn."""
         drop_interlopers: bool = False
         """Beyond the paper: a top that the median cut leaves alone although it had candidate edges
         to two or more tops (a piece of film or of the gap between rolls, between the products) is
@@ -421,6 +426,14 @@ class SurfaceGraphGrouper(Stage):
                       for nodes, plane_n in layers]
             if members:
                 lengths = np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1)
+
+        if p.min_area_rel > 0:
+            kept_layers = []
+            for nodes, plane_n in layers:
+                small = small_tops(nodes, centres, areas, members, p.min_area_rel)
+                dropped.append(small)
+                kept_layers.append((nodes[~np.isin(nodes, small)], plane_n))
+            layers = kept_layers
 
         groups: list[Group] = []
         medians: list[float] = []
@@ -704,6 +717,26 @@ class SurfaceGraphGrouper(Stage):
                 "plane_normal": np.asarray(plane_n, dtype=np.float64), "median_m": split.median_m,
                 "tolerance_m": split.tolerance_m}
         return Group(region_ids=tuple(int(r) for r in ids[region_nodes]), info=info)
+
+
+_AREA_NEIGHBOURS = 3
+"""``min_area_rel`` compares a top with this many nearest tops of its layer."""
+
+
+def small_tops(nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, members: dict[int, np.ndarray],
+               min_rel: float) -> np.ndarray:
+    """Nodes of one layer whose area (with their merged pieces, ``members``) is below ``min_rel``
+    times the area of each of their ``_AREA_NEIGHBOURS`` nearest nodes (3D centre distance);
+    layers of fewer than ``_AREA_NEIGHBOURS + 1`` nodes keep all."""
+    k = _AREA_NEIGHBOURS
+    if len(nodes) <= k:
+        return np.zeros(0, dtype=np.int64)
+    area = np.array([areas[n] + (areas[members[n]].sum() if n in members else 0.0) for n in nodes.tolist()])
+    c = centres[nodes]
+    d = np.linalg.norm(c[:, None, :] - c[None, :, :], axis=2)
+    np.fill_diagonal(d, np.inf)
+    near = np.argpartition(d, k - 1, axis=1)[:, :k]  # each node's k nearest
+    return nodes[area < min_rel * area[near].min(axis=1)]
 
 
 def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray

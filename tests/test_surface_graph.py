@@ -353,3 +353,27 @@ def test_depth_noise_on_the_tops_is_taken_out_along_their_rays():
     assert out.groups[0].info["spacing_m"] == pytest.approx(BOTTLE_S, abs=0.0015)
     precise = fixed.group(cap, regions, tuple(regions.ids.tolist()))
     np.testing.assert_array_equal(precise.debug["nodes"], regions.centroid.astype(np.float64))
+
+
+def _gap_pieces(x: float, y: float, rows: int, cols: int, spacing: float, radius: float, height: float):
+    """Small discs in the diamond gaps of a rows x cols lattice (film between four cans), 8 mm lower."""
+    return [sb.Disc(x + (j - (cols - 2) / 2) * spacing, y + (i - (rows - 2) / 2) * spacing, radius, height - 0.008)
+            for i in range(rows - 1) for j in range(cols - 1)]
+
+
+@pytest.mark.parametrize("min_area_rel", [0.0, 0.35])
+def test_pieces_between_cans_are_dropped_and_caps_beside_cans_kept(min_area_rel):
+    """A 3x4 pack of 66 mm cans with film seen in its six diamond gaps (12 mm discs), and a 2x3
+    pack of 30 mm bottle caps beside it at the same height (a quarter of a can lid's area)."""
+    cans = sb.pack(-0.1, 0.0, 3, 4, CAN_S, 0.030, 0.30)
+    film = _gap_pieces(-0.1, 0.0, 3, 4, CAN_S, 0.012, 0.30)
+    caps = sb.pack(0.17, 0.0, 2, 3, 0.075, 0.015, 0.30)  # 5 cm from the cans
+    out, regions = run(cans + film + caps, tolerance_rel=0.05, neighbour_rule="lattice", median_by_direction=True,
+                       drop_interlopers=True, min_area_rel=min_area_rel)
+    sizes = sorted(len(g.region_ids) for g in out.groups if len(g.region_ids) > 1)
+    if min_area_rel == 0.0:
+        assert sizes != [6, 12]  # the film pieces break the can lattice
+    else:
+        assert sizes == [6, 12]
+        film_ids = set(int(r) for r in regions.ids[regions.area_m2 < 6e-4])
+        assert len(film_ids) == 6 and film_ids <= set(int(r) for r in out.debug["nodes_dropped"])
