@@ -74,6 +74,37 @@ def test_bad_arguments_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "none.yaml: layout file not found" in capsys.readouterr().err
 
 
+def test_camera_overrides_render_the_same_layouts_from_another_camera(tmp_path: Path) -> None:
+    import yaml
+
+    base, moved = tmp_path / "base", tmp_path / "moved"
+    assert main(["synth", "--out", str(base), "--scenes", "1", "--seed", "3", *FAST]) == 0
+    assert main(["synth", "--out", str(moved), "--scenes", "1", "--seed", "3", "--camera-distance", "3.8",
+                 "--camera-tilt", "6,-5", "--resolution", "1024x768", *FAST]) == 0
+    a = yaml.safe_load((base / "scene-0000" / "layout.yaml").read_text())
+    b = yaml.safe_load((moved / "scene-0000" / "layout.yaml").read_text())
+    assert b["items"] == a["items"]  # the same scene
+    assert b["camera"]["distance_m"] == 3.8 and b["camera"]["tilt_deg"] == [6.0, -5.0]
+    assert b["camera"]["resolution_px"] == [1024, 768]
+    cap_a, cap_b = load_capture(base / "scene-0000"), load_capture(moved / "scene-0000")
+    assert cap_b.shape == (192, 256)  # 1024x768 at --scale 0.25
+    assert np.nanmin(cap_b.points[..., 2]) > np.nanmin(cap_a.points[..., 2]) + 0.5  # the camera is farther
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--camera-tilt", "12,0"], "--camera-tilt: each tilt must be within +-10 degrees"),
+    (["--camera-tilt", "6"], "--camera-tilt: expected X,Y"),
+    (["--resolution", "8x8"], "--resolution: width and height must be within 16..20000"),
+    (["--resolution", "wide"], "--resolution: expected WxH"),
+    (["--camera-distance", "9"], "--camera-distance: Input should be less than or equal to 6"),
+])
+def test_bad_camera_overrides_exit_2_naming_the_flag(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                                     args: list[str], message: str) -> None:
+    assert main(["synth", "--out", str(tmp_path / "s"), "--scenes", "1", *args, *FAST]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
 def _bad(tmp_path: Path, text: str) -> LayoutError:
     path = tmp_path / "bad.yaml"
     path.write_text(text)

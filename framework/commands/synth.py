@@ -37,6 +37,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--layout", metavar="FILE.yaml", help="render this exact hand-written layout")
     p.add_argument("--scale", type=float, default=1.0, metavar="F",
                    help="image size factor, e.g. 0.25 for quick tests (default 1)")
+    p.add_argument("--camera-distance", type=float, metavar="M",
+                   help="every scene's camera M metres above the highest item top (e.g. 3.8: farther than the "
+                        "sensor's range)")
+    p.add_argument("--camera-tilt", metavar="X,Y", help="every scene's camera tilt in degrees about its x and y "
+                                                       "axes (each within +-10), e.g. 6,-5")
+    p.add_argument("--resolution", metavar="WxH", help="every scene's image size, e.g. 2064x1544 (the focal "
+                                                       "length scales with the width)")
     p.add_argument("--intensity-bits", type=int, default=8, choices=(8, 10, 12, 16), metavar="B",
                    help="intensity depth: 8 (8-bit PNG, default), 16, or 10/12 (a 16-bit PNG holding "
                         "values up to 2^B - 1, as such sensors write)")
@@ -44,6 +51,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace existing scene directories' files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
+
+
+_FLAGS = {"layout_file": "layout", "camera_distance_m": "camera-distance", "camera_tilt_deg": "camera-tilt",
+          "resolution_px": "resolution"}
+"""Source params named by their command-line flag in error messages."""
+
+
+def _pair(text: str, sep: str, kind: type, flag: str, form: str) -> tuple:
+    """``"a<sep>b"`` as a pair of ``kind``; a DepalError naming ``flag`` otherwise."""
+    parts = text.lower().split(sep)
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        return kind(parts[0]), kind(parts[1])
+    except ValueError:
+        raise DepalError(f"{flag}: expected {form}, got {text!r}") from None
 
 
 SCENE_FILES = ("capture.json", "intensity.png", "points.npy", "gt.json", "layout.yaml", "preview.png")
@@ -68,11 +91,20 @@ def main(args: argparse.Namespace) -> int:
     mix = get_mix(args.mix)
     n = args.scenes if args.scenes is not None else (1 if args.layout else mix.scenes)
     reg = build_registry(get_plugin_manager()).get(SCENE_SOURCE, SOURCE_PLUGIN)
+    overrides: dict[str, object] = {}
+    if args.camera_distance is not None:
+        overrides["camera_distance_m"] = args.camera_distance
+    if args.camera_tilt is not None:
+        overrides["camera_tilt_deg"] = _pair(args.camera_tilt, ",", float, "--camera-tilt", "X,Y in degrees")
+    if args.resolution is not None:
+        overrides["resolution_px"] = _pair(args.resolution, "x", int, "--resolution", "WxH, e.g. 2064x1544")
     try:
-        params = reg.cls.Params(mix=args.mix, sensor=args.sensor, layout_file=args.layout, scale=args.scale)
+        params = reg.cls.Params(mix=args.mix, sensor=args.sensor, layout_file=args.layout, scale=args.scale,
+                                **overrides)
     except ValidationError as exc:
         err = exc.errors()[0]
-        raise DepalError(f"--{err['loc'][0]}: {err['msg'].removeprefix('Value error, ')}") from None
+        flag = _FLAGS.get(str(err["loc"][0]), str(err["loc"][0]).replace("_", "-"))
+        raise DepalError(f"--{flag}: {err['msg'].removeprefix('Value error, ')}") from None
     source = reg.cls(params, seed=args.seed)
     out = Path(args.out)
     dirs = [out / f"scene-{i:04d}" for i in range(args.start, args.start + n)]

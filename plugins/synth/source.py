@@ -42,6 +42,12 @@ class SyntheticSource(Stage):
         """Render this exact layout YAML instead of random scenes."""
         scale: float = Field(default=1.0, gt=0.05, le=2.0)
         """Image size factor (tests use small images); intrinsics scale with it."""
+        camera_distance_m: float | None = Field(default=None, ge=0.3, le=6.0)
+        """Every scene's camera this high above the highest item top, overriding the layout's."""
+        camera_tilt_deg: tuple[float, float] | None = None
+        """Every scene's camera tilt about its own x and y axes (each within +-10 degrees)."""
+        resolution_px: tuple[int, int] | None = None
+        """Every scene's image [width, height] (the focal length scales with the width)."""
         occlusion_min_fraction: float = Field(default=0.005, ge=0.0, lt=1.0)
         """An item is ``occluded`` when more than this share of its top-face rectangle is hidden."""
         tight_tolerance_m: float = Field(default=0.004, gt=0.0, le=0.02)
@@ -52,6 +58,20 @@ class SyntheticSource(Stage):
         def _known_mix(cls, v: str) -> str:
             if v not in MIXES:
                 raise ValueError(f"unknown mix {v!r}; available: {', '.join(MIXES)}")
+            return v
+
+        @field_validator("camera_tilt_deg")
+        @classmethod
+        def _small_tilt(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
+            if v is not None and any(not abs(t) <= 10.0 for t in v):
+                raise ValueError(f"each tilt must be within +-10 degrees, got {v[0]:g}, {v[1]:g}")
+            return v
+
+        @field_validator("resolution_px")
+        @classmethod
+        def _usable_size(cls, v: tuple[int, int] | None) -> tuple[int, int] | None:
+            if v is not None and not (min(v) >= 16 and max(v) <= 20000):
+                raise ValueError(f"width and height must be within 16..20000 pixels, got {v[0]}x{v[1]}")
             return v
 
         @field_validator("sensor")
@@ -66,11 +86,23 @@ class SyntheticSource(Stage):
         self._layout = load_layout(self.params.layout_file) if self.params.layout_file else None
 
     def layout_for(self, index: int) -> Layout:
-        """The layout of scene ``index``."""
+        """The layout of scene ``index`` (with the camera overrides of the params applied)."""
         if self._layout is not None:
-            return self._layout
-        rng = np.random.default_rng(np.random.SeedSequence([self.seed, index, 0]))
-        return sample_layout(rng, get_mix(self.params.mix), self.params.sensor, name=f"{self.params.mix} #{index}")
+            layout = self._layout
+        else:
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, index, 0]))
+            layout = sample_layout(rng, get_mix(self.params.mix), self.params.sensor,
+                                   name=f"{self.params.mix} #{index}")
+        return self._with_camera_overrides(layout)
+
+    def _with_camera_overrides(self, layout: Layout) -> Layout:
+        p = self.params
+        changes = {k: v for k, v in (("distance_m", p.camera_distance_m), ("tilt_deg", p.camera_tilt_deg),
+                                     ("resolution_px", p.resolution_px)) if v is not None}
+        if not changes:
+            return layout
+        camera = type(layout.camera).model_validate({**layout.camera.model_dump(), **changes})
+        return layout.model_copy(update={"camera": camera})
 
     def generate(self, index: int) -> SyntheticScene:
         """Render scene ``index``."""
