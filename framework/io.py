@@ -229,8 +229,13 @@ def check_metres(points: np.ndarray, path: Path, field: str) -> None:
     """Refuse geometry that is evidently in millimetres: most measured depths between 1 000
     and 100 000 (a sensor 1-100 m away, in mm), none of them a plausible depth in metres. Sensor
     garbage (a few absurd values among metres, or 1e9 everywhere) is left to :func:`sanitize_points`."""
+    if points.ndim == 3 and points.shape[-1] == 3:
+        z = points[..., 2][np.isfinite(points).all(axis=-1)]
+    elif points.ndim == 2:
+        z = points[np.isfinite(points)]
+    else:
+        return  # the shape checks name what is wrong
     with np.errstate(invalid="ignore"):
-        z = points[..., 2][np.isfinite(points).all(axis=-1)] if points.ndim == 3 else points[np.isfinite(points)]
         z = z[z > 0]
     if z.size == 0:
         return
@@ -287,7 +292,6 @@ def load_capture(scene_dir: str | Path) -> Capture:
             depth = _read_npy(geo_path, "depth")
             if depth.dtype != np.float32:
                 raise CaptureError(geo_path, f"dtype must be float32, got {depth.dtype}", "depth")
-            check_metres(depth, geo_path, "depth")
         elif geo_path.suffix == ".png":
             raw = _read_png(geo_path, "depth")
             if raw.dtype != np.uint16 or raw.ndim != 2:
@@ -298,6 +302,8 @@ def load_capture(scene_dir: str | Path) -> Capture:
             raise CaptureError(meta_path, "depth must be a .npy or .png file", "depth")
         if depth.shape != hw:
             raise CaptureError(geo_path, f"shape must be ({cam.height}, {cam.width}), got {depth.shape}", "depth")
+        if geo_path.suffix == ".npy":
+            check_metres(depth, geo_path, "depth")
         points = sanitize_points(cam.unproject_depth(depth))
     return Capture(intensity=intensity, points=points, camera=cam, name=scene_dir.name, source=str(scene_dir))
 

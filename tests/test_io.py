@@ -284,3 +284,10 @@ def test_geometry_in_millimetres_is_refused_with_the_reason(tmp_path, geometry):
         arr[1, 1] = 5000.0
     np.save(tmp_path / "s" / name, arr)
     assert int(load_capture(tmp_path / "s").valid.sum()) == n_valid - 1
+
+
+def test_a_depth_array_of_the_wrong_shape_is_refused_before_any_unit_check(tmp_path):
+    """Regression (long fuzz run): the millimetre check indexed a (H, W, 0) depth.npy."""
+    write_scene(tmp_path / "s", "depth_npy")
+    np.save(tmp_path / "s" / "depth.npy", np.zeros((6, 8, 0), np.float32))
+    expect("depth.npy", "shape must be (6, 8)", lambda: load_capture(tmp_path / "s"))
