@@ -80,3 +80,8 @@ routes:
         max_covered_fraction: 0.1 # ... the same for a pack's rectangle
   noise: drop                    # small regions without a circle (film fragments)
   support: drop                  # floor and pallet deck: never offered as items
+
+# engine-wide checks (their defaults, spelled out): a face reaching the image border is only partly
+# seen and not offered; a dim intensity image (10/12-bit data in a 16-bit PNG) is lifted before the stages
+image_border: {enabled: true, margin_m: 0.005}
+photometric: {min_bright_level: 0.35, percentile: 99.5}
