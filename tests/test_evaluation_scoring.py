@@ -15,6 +15,7 @@ from framework.evaluation import EvalParams, category_order, failed_scene_score,
 from framework.evaluation.matching import greedy_match
 from framework.evaluation.metrics import inplane_error_deg
 from framework.evaluation.rectangles import coverage_matrix, iou_matrix, project_rectangles, rect_area
+from framework.evaluation.summary import scene_to_json, summary_to_json
 from framework.types import Camera, GroundTruthItem, Item, Result
 
 CAM = Camera(width=640, height=480, fx=1000.0, fy=1000.0, cx=319.5, cy=239.5)
@@ -134,6 +135,31 @@ def test_occluded_items_are_not_scored_nor_their_detections_false_positives():
     assert (s.n_scored, s.n_recognised) == (1, 0)
 
 
+def test_visible_strip_of_an_occluded_item_is_not_a_false_positive():
+    # a 40x30 cm item whose right three quarters are covered: the detection of its visible
+    # 10x30 cm strip has IoU 0.25 with the whole top face, is paired with it, and is excused
+    items = [gt(occluded=True, item_id="covered"), gt(x=0.6, item_id="seen")]
+    s = score_scene(items, result(det(x=-0.15, sx=0.10, sy=0.30)), CAM)
+    assert_allclose(s.iou, [0.25, 0.0], rtol=1e-9)
+    assert s.matched_det.tolist() == [0, -1]
+    assert (s.false_positives, s.occluded_partial) == (0, 1)
+
+
+def test_strip_paired_with_a_scored_item_stays_a_false_positive():
+    # the same strip over a scored item is a wrong detection for the robot
+    s = score_scene([gt()], result(det(x=-0.15, sx=0.10, sy=0.30)), CAM)
+    assert (s.false_positives, s.occluded_partial) == (1, 0)
+
+
+def test_occluded_item_pairs_one_detection_only():
+    # two strips on one covered item: the one-to-one matching pairs the larger, the other is a
+    # false positive (it matches nothing)
+    items = [gt(occluded=True, item_id="covered")]
+    s = score_scene(items, result(det(x=-0.15, sx=0.10, sy=0.30), det(x=-0.125, sx=0.15, sy=0.30)), CAM)
+    assert s.matched_det.tolist() == [1]
+    assert (s.false_positives, s.occluded_partial) == (1, 1)
+
+
 def test_merge_one_detection_over_two_items():
     items = [gt(x=-0.21, item_id="a"), gt(x=0.21, item_id="b")]  # 2 cm gap
     s = score_scene(items, result(det(sx=0.82, sy=0.30)), CAM)
@@ -220,3 +246,13 @@ def test_summary_counts_failed_scenes_as_unrecognised():
     assert summary.failed == (("s2", "boom"),)
     assert (summary.false_positives, summary.fp_per_scene, summary.latency_median_ms) == (1, 1.0, 10.0)
     assert summary.categories["all"].errors["translation_mm"].n == 2
+
+
+def test_summary_and_json_report_strips_of_occluded_items():
+    items = [gt(occluded=True, item_id="covered"), gt(x=0.6, item_id="seen")]
+    scores = [score_scene(items, result(det(x=-0.15, sx=0.10, sy=0.30), det(x=0.6)), CAM, scene=f"s{k}")
+              for k in range(3)]
+    summary = summarise("cfg", scores, category_order(i.category for i in items))
+    assert (summary.false_positives, summary.occluded_partial) == (0, 3)
+    assert summary_to_json(summary)["occluded_partial_matches"] == 3
+    assert scene_to_json(scores[0])["occluded_partial_matches"] == 1

@@ -48,13 +48,16 @@ def greedy_match(iou: np.ndarray) -> Matching:
     return Matching(gt_to_det=gt_to_det, det_to_gt=det_to_gt, iou=match_iou)
 
 
-def false_positive_mask(iou: np.ndarray, matching: Matching, occluded: np.ndarray, min_iou: float) -> np.ndarray:
+def false_positive_mask(iou: np.ndarray, matching: Matching, occluded: np.ndarray, min_iou: float,
+                        excuse_occluded_matches: bool = True) -> np.ndarray:
     """(D,) bool: detections that are false positives.
 
-    A detection is not a false positive when it is matched with IoU >= ``min_iou`` to any
-    ground-truth item (occluded or not), or when it overlaps an occluded ground-truth item with
-    IoU >= ``min_iou`` (occluded items are not scored, so nothing seen of them is held against
-    the method).
+    A detection is not a false positive when it is matched with IoU >= ``min_iou`` to a scored
+    ground-truth item; when the one-to-one matching pairs it with an occluded item, at any overlap
+    (FORMATS.md section 2: "a detection matched to them is not a false positive either"; the
+    visible strip of a covered item has a small IoU with its whole top face); or when it overlaps
+    an occluded item with IoU >= ``min_iou`` (a second detection of a covered item). A detection
+    paired with a scored item below ``min_iou`` (a merge, a piece of an item) is a false positive.
 
     Parameters
     ----------
@@ -62,12 +65,24 @@ def false_positive_mask(iou: np.ndarray, matching: Matching, occluded: np.ndarra
     matching : the greedy matching of ``iou``.
     occluded : (G,) bool.
     min_iou : the recognition threshold.
+    excuse_occluded_matches : False gives the stricter reading, where a detection paired with an
+        occluded item below ``min_iou`` is a false positive too.
     """
     iou = np.asarray(iou, dtype=np.float64)
     d = iou.shape[1]
-    good_match = np.zeros(d, dtype=bool)
-    matched = matching.det_to_gt >= 0
-    good_match[matched] = iou[matching.det_to_gt[matched], np.nonzero(matched)[0]] >= min_iou
     occ = np.asarray(occluded, dtype=bool)
-    on_occluded = (iou[occ] >= min_iou).any(axis=0) if occ.any() else np.zeros(d, dtype=bool)
+    matched = matching.det_to_gt >= 0
+    good_match = np.zeros(d, dtype=bool)
+    good_match[matched] = iou[matching.det_to_gt[matched], np.nonzero(matched)[0]] >= min_iou
+    on_occluded = occluded_matches(matching, occ) if excuse_occluded_matches else np.zeros(d, dtype=bool)
+    if occ.any():
+        on_occluded |= (iou[occ] >= min_iou).any(axis=0)
     return ~(good_match | on_occluded)
+
+
+def occluded_matches(matching: Matching, occluded: np.ndarray) -> np.ndarray:
+    """(D,) bool: detections the one-to-one matching pairs with an occluded ground-truth item."""
+    out = np.zeros(matching.det_to_gt.shape[0], dtype=bool)
+    matched = matching.det_to_gt >= 0
+    out[matched] = np.asarray(occluded, dtype=bool)[matching.det_to_gt[matched]]
+    return out

@@ -46,6 +46,9 @@ class SceneScore:
     splits: int
     latency_ms: float | None
     error: str | None = None
+    occluded_partial: int = 0
+    """Detections paired with an occluded item below the IoU threshold (its visible strip): not
+    false positives (FORMATS.md section 2), counted so the stricter reading can be reported."""
 
     @property
     def failed(self) -> bool:
@@ -198,6 +201,7 @@ def score_scene(gt: Sequence[GroundTruthItem], result: Result, camera: Camera,
     scored = ~occluded
     recognised = scored & (matching.gt_to_det >= 0) & (matching.iou >= params.min_iou)
     fp = false_positive_mask(iou, matching, occluded, params.min_iou)
+    strict_fp = false_positive_mask(iou, matching, occluded, params.min_iou, excuse_occluded_matches=False)
     merges, splits = count_merges_splits(gt_rects[scored], det_rects, params.cover_fraction, params.min_iou)
 
     errors = {name: _nan(g) for name in ERROR_FIELDS}
@@ -218,7 +222,8 @@ def score_scene(gt: Sequence[GroundTruthItem], result: Result, camera: Camera,
         gt_ids=tuple(it.id for it in gt), categories=tuple(it.category for it in gt),
         scored=scored, recognised=recognised, matched_det=matching.gt_to_det, iou=matching.iou,
         n_detections=len(dets), false_positives=int(fp.sum()), merges=merges, splits=splits,
-        latency_ms=float(total) if total is not None else None, **errors)
+        latency_ms=float(total) if total is not None else None,
+        occluded_partial=int(strict_fp.sum() - fp.sum()), **errors)
 
 
 def failed_scene_score(scene: str, gt: Sequence[GroundTruthItem], error: str) -> SceneScore:

@@ -52,7 +52,8 @@ def table1_rows(report: EvalReport) -> list[list[str]]:
 def _metric_cells(s: ConfigSummary) -> list[str]:
     errs = s.categories[ALL].errors
     cells = [_err_cell(errs[f]) for f in ERROR_FIELDS]
-    cells += [f"{_f(s.fp_per_scene, 2)} ({s.false_positives} total)", str(s.merges), str(s.splits),
+    cells += [f"{_f(s.fp_per_scene, 2)} ({s.false_positives} total)", str(s.occluded_partial), str(s.merges),
+              str(s.splits),
               _f(s.latency_median_ms), _f(s.latency_p95_ms), f"{len(s.failed)} / {s.n_scenes}"]
     return cells
 
@@ -60,7 +61,8 @@ def _metric_cells(s: ConfigSummary) -> list[str]:
 def metric_rows(report: EvalReport) -> list[list[str]]:
     """Header plus one row per metric, each run side by side."""
     labels = [ERROR_LABELS[f] + " (mean / median / p95)" for f in ERROR_FIELDS]
-    labels += ["false positives per scene", "merges", "splits", "latency ms median", "latency ms p95",
+    labels += ["false positives per scene", "detections on occluded items, IoU < threshold (not false positives)",
+               "merges", "splits", "latency ms median", "latency ms p95",
                "failed scenes"]
     cols = [_metric_cells(r.summary) for r in report.runs]
     return [["metric", *[r.spec.name for r in report.runs]],
@@ -92,6 +94,8 @@ def markdown(report: EvalReport) -> str:
         f"Dataset `{report.dataset}`: {len(report.scenes)} scene(s). Runs: {names}.", "",
         f"An item is recognised when the one-to-one greedy match of its projected top-face bounding "
         f"rectangle has IoU >= {p.min_iou:g} (FORMATS.md section 4); occluded items are not scored. "
+        f"A false positive is a detection not matched to a scored item with IoU >= {p.min_iou:g}; one "
+        f"paired with an occluded item is not one, at any overlap (FORMATS.md section 2). "
         f"Merges / splits: a rectangle holding >= {100 * p.cover_fraction:g}% of each of two others.", "",
         "## Recognition rate", "", markdown_table(table1_rows(report)), "",
         "## Errors of recognised items, false positives, merges, splits, latency", "",

@@ -78,6 +78,9 @@ class ConfigSummary:
     detections: int
     false_positives: int
     fp_per_scene: float
+    occluded_partial: int
+    """Detections paired with an occluded item below the IoU threshold: not false positives
+    (FORMATS.md section 2), reported so the stricter reading is known too."""
     merges: int
     splits: int
     latency_median_ms: float
@@ -116,6 +119,7 @@ def summarise(name: str, scores: Sequence[SceneScore], categories: Sequence[str]
         failed=tuple((s.scene, s.error or "") for s in scores if s.failed),
         detections=sum(s.n_detections for s in ok), false_positives=fp,
         fp_per_scene=fp / len(ok) if ok else float("nan"),
+        occluded_partial=sum(s.occluded_partial for s in ok),
         merges=sum(s.merges for s in ok), splits=sum(s.splits for s in ok),
         latency_median_ms=float(np.median(lat)) if lat.size else float("nan"),
         latency_p95_ms=float(np.percentile(lat, 95)) if lat.size else float("nan"))
@@ -134,6 +138,7 @@ def summary_to_json(summary: ConfigSummary) -> dict[str, Any]:
         "detections": summary.detections,
         "false_positives": summary.false_positives,
         "fp_per_scene": _num(summary.fp_per_scene),
+        "occluded_partial_matches": summary.occluded_partial,
         "merges": summary.merges,
         "splits": summary.splits,
         "latency_ms": {"median": _num(summary.latency_median_ms), "p95": _num(summary.latency_p95_ms)},
@@ -152,5 +157,6 @@ def scene_to_json(score: SceneScore) -> dict[str, Any]:
         items.append(row)
     return {"scene": score.scene, "error": score.error, "scored": score.n_scored,
             "recognised": score.n_recognised, "detections": score.n_detections,
-            "false_positives": score.false_positives, "merges": score.merges, "splits": score.splits,
+            "false_positives": score.false_positives, "occluded_partial_matches": score.occluded_partial,
+            "merges": score.merges, "splits": score.splits,
             "latency_ms": _num(score.latency_ms) if score.latency_ms is not None else None, "items": items}
