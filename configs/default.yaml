@@ -37,6 +37,8 @@ classifier:
                                  # in the intensity image over noise and unassigned pixels
     touching_discs: true         # beyond the paper: a box-sized region made of equal touching circles
                                  # (roll tops joined where they touch) is split into those product tops
+    circle_min_region_share: 0.7 # beyond the paper: a filled rectangle whose circle holds under 70% of it is a
+                                 # carton product's oblong top, kept whole (not cut to a circle at one end)
     drop_tops_below_tops: true   # beyond the paper: a "top" whose circle encloses a top 2 cm higher (a bottle's
                                  # shoulder ring around its cap) is a lower part of that product: noise
 

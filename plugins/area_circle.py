@@ -107,6 +107,10 @@ class AreaCircle(Stage):
         outside the product (:func:`find_circle_with_dropouts`); such a top's centroid (its
         surface-graph node) is then its circle's centre on its plane, since the mean of the
         pixels the sensor saw lies off the product's axis."""
+        circle_min_region_share: float = Field(default=0.0, ge=0.0, le=1.0)
+        """Beyond the paper, 0 = off: a region whose circle holds less than this share of its pixels
+        and that is a filled rectangle (``rect_*``) is a carton product's oblong top, not a round
+        top with noise around it: it is not cut down to the circle (which would shift its centre)."""
         product_max_tilt_deg: float = Field(default=20.0, ge=0.0, le=90.0)
         """A product top (cap, lid, roll end) is flat and level: its normal lies within this angle
         of "up"; sloped fragments (bottle shoulders, film folds) are noise."""
@@ -315,6 +319,13 @@ class AreaCircle(Stage):
                                                      tol_px, p.circle_min_edge_support,
                                                      p.circle_min_coverage)
                     seen_in_part[i] = circ is not None
+                if circ is not None and p.circle_min_region_share > 0 and p.rect_min_fill < 1.0 and (
+                        circle_share(regions, int(regions.ids[i]), circ, tol_px) < p.circle_min_region_share
+                        and is_rectangular(regions, int(regions.ids[i]),
+                                           (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z),
+                                           p.rect_max_aspect, p.rect_min_fill)):
+                    circ = None  # a carton product's oblong top: its inscribed circle is no product top
+                    seen_in_part[i] = False
                 if circ is not None:
                     labels[i] = PRODUCT_TOP
                     circles[i] = circ
@@ -835,6 +846,15 @@ def centred_on_circles(regions: Regions, circles: np.ndarray, camera: Camera) ->
     rows = np.nonzero(has)[0][ok]
     centroid[rows] = moved[ok]
     return regions.with_stats(centroid=centroid)
+
+
+def circle_share(regions: Regions, rid: int, circle: tuple[float, float, float], tol_px: float) -> float:
+    """Fraction of region ``rid``'s pixels within ``tol_px`` of the disc ``circle`` (u, v, r_px)."""
+    vv, uu = np.divmod(regions.pixels(rid), regions.labels.shape[1])
+    if vv.size == 0:
+        return 0.0
+    u, v, r = circle
+    return float(np.count_nonzero(np.hypot(uu - u, vv - v) <= r + tol_px)) / vv.size
 
 
 def is_rectangular(regions: Regions, rid: int, side_px: tuple[float, float], max_aspect: float,

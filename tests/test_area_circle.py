@@ -11,7 +11,7 @@ import scene_builder as sb
 from pydantic import ValidationError
 
 from framework.types import Capture, Regions
-from plugins.area_circle import AreaCircle, fit_circle_lsq
+from plugins.area_circle import AreaCircle, circle_share, fit_circle_lsq
 from plugins.watershed_edges import WatershedEdges
 
 CAM = sb.camera(560, 440, 2000.0)  # 1.4 mm/px at 2.8 m; 0.78 x 0.62 m of floor
@@ -112,7 +112,8 @@ def _disc_capture(h=120, w=120, z=2.5):
     return depth, cam
 
 
-def test_a_cap_with_a_leaked_tail_is_trimmed_to_its_circle():
+@pytest.mark.parametrize("share", [0.0, 0.7])
+def test_a_cap_with_a_leaked_tail_is_trimmed_to_its_circle(share):
     depth, cam = _disc_capture()
     vv, uu = np.mgrid[0:120, 0:120]
     disc = (uu - 60) ** 2 + (vv - 60) ** 2 <= 11 ** 2
@@ -121,7 +122,7 @@ def test_a_cap_with_a_leaked_tail_is_trimmed_to_its_circle():
     depth[region] = 2.5
     cap = Capture(intensity=np.full(depth.shape, 0.5, np.float32), points=cam.unproject_depth(depth), camera=cam)
     labels = np.where(region, 1, 2).astype(np.int32)
-    cls = AreaCircle().classify(cap, Regions.from_labels(labels, cap))
+    cls = AreaCircle(AreaCircle.Params(circle_min_region_share=share)).classify(cap, Regions.from_labels(labels, cap))
     i = cls.regions.index_of[1]
     assert cls.labels[i] == "product_top"
     u, v, r = cls.details["circle"][i]
@@ -129,6 +130,52 @@ def test_a_cap_with_a_leaked_tail_is_trimmed_to_its_circle():
     kept = cls.regions.labels == 1
     assert not (kept & tail & ~disc).any()
     assert (kept & disc).sum() >= 0.95 * disc.sum()
+
+
+def _oblong_carton_top(long_px: int = 56, short_px: int = 32, corner_px: int = 12) -> np.ndarray:
+    """(120, 120) bool: a carton product's top (e.g. 70 x 40 mm at 2.5 m), corners rounded."""
+    m = np.zeros((120, 120), np.uint8)
+    x0, x1, y0, y1 = 60 - long_px // 2, 60 + long_px // 2, 60 - short_px // 2, 60 + short_px // 2
+    cv2.rectangle(m, (x0 + corner_px, y0), (x1 - corner_px, y1), 1, -1)
+    cv2.rectangle(m, (x0, y0 + corner_px), (x1, y1 - corner_px), 1, -1)
+    for cx in (x0 + corner_px, x1 - corner_px):
+        for cy in (y0 + corner_px, y1 - corner_px):
+            cv2.circle(m, (cx, cy), corner_px, 1, -1)
+    return m > 0
+
+
+@pytest.mark.parametrize(("share", "kept_whole"), [(0.0, False), (0.7, True)])
+def test_an_oblong_carton_top_is_not_cut_down_to_a_circle_at_one_end(share, kept_whole):
+    """A circle fits one rounded end of a carton product's oblong top; cut down to it, the top's
+    centre moves 12 px (15 mm) off the product's. With ``circle_min_region_share`` the filled
+    rectangle stays whole and centred."""
+    depth, cam = _disc_capture()
+    region = _oblong_carton_top()
+    depth[region] = 2.5
+    cap = Capture(intensity=np.full(depth.shape, 0.5, np.float32), points=cam.unproject_depth(depth), camera=cam)
+    labels = np.where(region, 1, 2).astype(np.int32)
+    cls = AreaCircle(AreaCircle.Params(circle_min_region_share=share)).classify(cap, Regions.from_labels(labels, cap))
+    i = cls.regions.index_of[1]
+    assert cls.labels[i] == "product_top"
+    vv, uu = np.nonzero(cls.regions.labels == 1)
+    off_px = abs(float(uu.mean()) - 60.0)
+    if kept_whole:
+        assert np.isnan(cls.details["circle"][i]).all()
+        assert vv.size == region.sum() and off_px < 0.6
+    else:
+        assert np.isfinite(cls.details["circle"][i]).all() and off_px > 8
+
+
+def test_circle_share_counts_the_region_pixels_in_the_disc():
+    labels = np.zeros((40, 40), np.int32)
+    labels[10:30, 10:30] = 1  # 20 x 20 px square
+    cap = Capture(intensity=np.zeros((40, 40), np.float32),
+                  points=sb.camera(40, 40, 1000.0).unproject_depth(np.full((40, 40), 2.0, np.float32)),
+                  camera=sb.camera(40, 40, 1000.0))
+    regions = Regions.from_labels(labels, cap)
+    assert circle_share(regions, 1, (19.5, 19.5, 100.0), 0.0) == 1.0
+    assert circle_share(regions, 1, (19.5, 19.5, 10.0), 0.0) == pytest.approx(np.pi * 100 / 400, abs=0.03)
+    assert circle_share(regions, 1, (100.0, 100.0, 5.0), 1.0) == 0.0
 
 
 def test_concentric_rim_and_panel_merge_into_one_product_top():
