@@ -35,6 +35,9 @@ classifier:
     product_seam_split_rect: true # ... also a region that passes as one rectangular product (two merged)
     intensity_circles: true      # beyond the paper: tops the sensor barely saw (black caps) as circles
                                  # in the intensity image over noise and unassigned pixels
+    intensity_edge_band: true    # ... also a disc brighter than the thin band just outside it (a can lid
+                                 # in its dark rim recess, packed among lids as bright as itself)
+    intensity_absorb_fragments: true # ... and a circle takes in the pieces of a top that depth noise broke up
     touching_discs: true         # beyond the paper: a box-sized region made of equal touching circles
                                  # (roll tops joined where they touch) is split into those product tops
     circle_min_region_share: 0.7 # beyond the paper: a filled rectangle whose circle holds under 70% of it is a

@@ -98,6 +98,16 @@ class AreaCircle(Stage):
         intensity_max_radius_m: float = Field(default=0.04, gt=0.0, le=0.5)
         """Largest radius searched in the intensity image (black caps ~15 mm, can lids ~33 mm;
         the search costs time in proportion to the radius range)."""
+        intensity_edge_band: bool = False
+        """Beyond the paper: ``intensity_circles`` also takes a circle whose inner disc is
+        ``intensity_min_contrast`` brighter than the thin band just outside it (a can lid inside
+        its darker rim recess, packed among lids as bright as itself), not only one whose disc
+        differs from the wider ring around it."""
+        intensity_absorb_fragments: bool = False
+        """Beyond the paper: ``intensity_circles`` also searches over product tops found in depth,
+        and a circle takes in the product-top regions lying mostly inside it whose own circle is
+        not concentric with it: pieces of one lid or cap that the depth noise broke up (RGB-D
+        cameras at 1-2 m) become one top centred on the circle."""
         intensity_min_contrast: float = Field(default=0.05, ge=0.0, le=1.0)
         """``intensity_circles``: mean intensity step between a circle's disc and the ring around it
         (intensity in [0, 1]) that makes it a rim rather than texture."""
@@ -247,16 +257,25 @@ class AreaCircle(Stage):
         rows, cols = np.nonzero(load.any(axis=1))[0], np.nonzero(load.any(axis=0))[0]
         rule = IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
                                    max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m),
-                                   min_contrast=p.intensity_min_contrast)
+                                   min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band)
         roi = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
         flat = new_labels.reshape(-1)
         known = circles[np.isfinite(circles[:, 2])]
         free = (cls_img == 1) | (cls_img == 5)
-        for u, v, r, pix in intensity_circles(capture, free, (cls_img == 2) | (cls_img == 4), known, f, rule, roi):
+        fragments = np.where(cls_img == 4, new_labels, 0) if p.intensity_absorb_fragments else None
+        position = {int(rid): k for k, rid in enumerate(ids)}
+        for u, v, r, pix in intensity_circles(capture, free, (cls_img == 2) | (cls_img == 4), known, f, rule, roi,
+                                              fragments):
             pix = pix[flat[pix] >= 0]
             if pix.size == 0:
                 continue
-            split_ids.extend(int(x) for x in np.unique(flat[pix]) if x > 0)  # noise regions lose pixels
+            lost = [int(x) for x in np.unique(flat[pix]) if x > 0]
+            split_ids.extend(lost)  # noise regions (and absorbed fragments) lose pixels
+            for rid in lost:
+                k = position.get(rid)
+                if k is not None and labels[k] == PRODUCT_TOP:
+                    labels[k] = NOISE  # a fragment's leftover pixels, if any, are noise
+                    circles[k] = np.nan
             flat[pix] = next_id
             labels.append(PRODUCT_TOP)
             seen_extra.append((len(labels) - 1, (u, v, r)))

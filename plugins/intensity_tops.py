@@ -8,9 +8,16 @@ the depth of those pixels; a circle is kept when
 
 * it holds enough valid depth pixels of its own (left to noise or no region), at a depth where
   its radius in metres is within the product-top range;
-* its disc differs in mean intensity from the ring around it (a rim, not texture);
+* its disc differs in mean intensity from the ring around it (a rim, not texture), or, with
+  ``edge_band``, its inner disc is brighter than the thin band just outside it (a lid inside its
+  darker rim recess among neighbours as bright as itself);
 * it does not lie mostly on support (floor, pallet) or on a product top already found, nor
   centred inside a product top's circle (a paper roll's dark core).
+
+With ``fragments`` (product tops found in depth) the circle is searched over them too and takes
+in those lying mostly inside it whose own circle is not concentric with it: the pieces of a lid
+that depth noise broke up (a consumer RGB-D camera at 1-2 m) become one top. A circle whose disc
+is then at least 20% such pieces needs no rim contrast: depth saw a top there.
 
 Its valid pixels become a new product-top region; since they are a scattered part of the disc,
 its node for the surface graph is the circle's centre (see ``centred_on_circles``).
@@ -28,6 +35,11 @@ from framework.types import Capture
 
 _RING = (1.15, 1.5)  # the ring compared with a disc spans these multiples of its radius
 _MAX_TAKEN = 0.3  # a circle on more than this fraction of found product tops or support is skipped
+_FRAGMENT_INSIDE = 0.7  # a product-top region this much inside a circle (within 1.15 r) is a fragment of it
+_EDGE_BAND = (0.85, 1.2)  # inner disc and outer band edge of the rim test, in radii
+_CONFIRMED = 0.2  # a circle whose disc is this much absorbed product-top pixels needs no rim contrast
+_FRAGMENT_MAX = 0.6  # ... and covering at most this share of the circle's disc (a piece, not a whole top)
+_CONCENTRIC = 0.35  # a known circle centred within this many radii of a new one is the same product's top
 _CANNY_HIGH = 300  # Canny threshold of the circle search (8-bit intensity gradient); 450 halves its time and
 # gains 0.5 point on table1 but loses 6 points on the noisier, lower-contrast RGB-D profile
 
@@ -42,13 +54,15 @@ class IntensityCircleRule:
     """``HOUGH_GRADIENT_ALT`` circle score in (0, 1]."""
     min_contrast: float = 0.05
     """Mean intensity step between the disc and its ring (intensity in [0, 1])."""
+    edge_band: bool = False
+    """Also accept a disc brighter than the thin band just outside it (see :func:`_is_rim`)."""
     min_valid_frac: float = 0.05
     """Fraction of the disc's pixels that must have depth (and be free)."""
 
 
 def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, known: np.ndarray, f: float,
-                      rule: IntensityCircleRule, roi: tuple[int, int, int, int] | None = None
-                      ) -> list[tuple[float, float, float, np.ndarray]]:
+                      rule: IntensityCircleRule, roi: tuple[int, int, int, int] | None = None,
+                      fragments: np.ndarray | None = None) -> list[tuple[float, float, float, np.ndarray]]:
     """Circles of product tops the depth sensor barely saw.
 
     Parameters
@@ -61,6 +75,10 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     f : focal length in pixels.
     rule : acceptance thresholds.
     roi : optional (u0, v0, u1, v1) image window to search (e.g. the pallet's load).
+    fragments : optional (H, W) int region ids (0 elsewhere) of product tops found in depth that a
+        circle may absorb: the circle is searched over them too, and a region lying mostly inside
+        a circle (:data:`_FRAGMENT_INSIDE`) whose own circle, if any, is not concentric with it is
+        a fragment of that top (a lid the depth noise broke up); its pixels join the circle's.
 
     Returns
     -------
@@ -83,7 +101,8 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     u0, v0, u1, v1 = roi if roi is not None else (0, 0, w, h)
     u0, v0, u1, v1 = max(0, u0 - r_hi), max(0, v0 - r_hi), min(w, u1 + r_hi), min(h, v1 + r_hi)
     window = (slice(v0, v1), slice(u0, u1))
-    near_free = cv2.dilate(free[window].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    searched = free if fragments is None else free | (fragments > 0)
+    near_free = cv2.dilate(searched[window].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     image = np.where(near_free, capture.intensity[window], 0.0)
     image8 = np.clip(image * 255.0, 0, 255).astype(np.uint8)
     found = cv2.HoughCircles(cv2.GaussianBlur(image8, (5, 5), 1.0), cv2.HOUGH_GRADIENT_ALT, dp=1.5,
@@ -92,6 +111,7 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     if found is None:
         return []
     found = np.asarray(found).reshape(-1, 3) + np.array([u0, v0, 0.0])
+    frag_sizes = np.bincount(fragments.ravel()) if fragments is not None else None
     out = []
     for u, v, r in found:
         box = (max(0, int(u - _RING[1] * r) - 1), max(0, int(v - _RING[1] * r) - 1),
@@ -102,19 +122,55 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
         ring = (d >= _RING[0] * r) & (d <= _RING[1] * r)
         if not disc.any() or not ring.any():
             continue
-        if len(known) and (np.hypot(known[:, 0] - u, known[:, 1] - v) < known[:, 2]).any():
-            continue
         sl = (slice(box[1], box[3]), slice(box[0], box[2]))
-        if taken[sl][disc].mean() > _MAX_TAKEN:
+        if len(known):
+            dist = np.hypot(known[:, 0] - u, known[:, 1] - v)
+            inside_known = dist < known[:, 2]
+            if fragments is None and inside_known.any():
+                continue
+            if fragments is not None and ((dist < _CONCENTRIC * r) | (inside_known & (known[:, 2] >= r))).any():
+                continue  # the top is known (or this is a print inside a larger known top)
+        absorbed = _absorbed(fragments[sl], d, r, frag_sizes) if fragments is not None else None
+        taken_here = taken[sl] if absorbed is None else taken[sl] & ~absorbed
+        if taken_here[disc].mean() > _MAX_TAKEN:
             continue
         own = disc & free[sl] & valid[sl]
+        if absorbed is not None:
+            own |= absorbed
         if own.sum() < max(5, rule.min_valid_frac * disc.sum()):
             continue
         depth = float(np.median(z[sl][own]))
         if not rule.min_radius_m <= r * depth / f <= rule.max_radius_m:
             continue
         inten = capture.intensity[sl]
-        if abs(float(inten[disc].mean()) - float(inten[ring].mean())) < rule.min_contrast:
+        confirmed = absorbed is not None and absorbed[disc].mean() >= _CONFIRMED  # depth saw a top here
+        if not confirmed and not _is_rim(inten, d, r, disc, ring, rule):
             continue
         out.append((float(u), float(v), float(r), (vv[own] * w + uu[own]).astype(np.int64)))
     return out
+
+
+def _is_rim(inten: np.ndarray, dist: np.ndarray, r: float, disc: np.ndarray, ring: np.ndarray,
+            rule: IntensityCircleRule) -> bool:
+    """Whether a circle's intensity shows a product's rim, not texture: its disc differs from the
+    ring around it by ``rule.min_contrast``, or (``rule.edge_band``) the inner disc is that much
+    brighter than the thin band just outside the circle (a lid inside its darker rim recess,
+    between neighbours as bright as itself)."""
+    if abs(float(inten[disc].mean()) - float(inten[ring].mean())) >= rule.min_contrast:
+        return True
+    if not rule.edge_band:
+        return False
+    inner, band = dist <= _EDGE_BAND[0] * r, (dist >= r) & (dist <= _EDGE_BAND[1] * r)
+    if not (inner.any() and band.any()):
+        return False
+    return float(inten[inner].mean()) - float(inten[band].mean()) >= rule.min_contrast
+
+
+def _absorbed(fragments: np.ndarray, dist: np.ndarray, r: float, sizes: np.ndarray) -> np.ndarray:
+    """(h, w) bool over a circle's box: pixels of the fragment regions lying mostly inside it.
+
+    ``fragments`` are the box's region ids (0: none), ``dist`` the pixels' distance from the
+    circle's centre, ``sizes`` every region's pixel count over the whole image."""
+    ids, inside = np.unique(fragments[(dist <= _RING[0] * r) & (fragments > 0)], return_counts=True)
+    keep = ids[(inside >= _FRAGMENT_INSIDE * sizes[ids]) & (sizes[ids] <= _FRAGMENT_MAX * np.pi * r * r)]
+    return np.isin(fragments, keep) if keep.size else np.zeros(fragments.shape, dtype=bool)

@@ -4,6 +4,7 @@ pixels valid) are found as circles in the intensity image; texture without circl
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import scene_builder as sb
 
 from framework.types import Capture, Regions
@@ -80,3 +81,90 @@ def test_extreme_depths_give_no_circles_and_no_crash():
     tiny = Capture(intensity=cap.intensity, points=cap.points * 1e-9, camera=CAM)
     free = truth > 0
     assert isinstance(intensity_circles(tiny, free, np.zeros_like(free), np.zeros((0, 3)), F, RULE), list)
+
+
+# -- packed lids on a noisy depth sensor (consumer RGB-D) --------------------------------------
+PACKED_F, PACKED_Z, LID_PX, RECESS_PX = 2000.0, 2.5, 16, 3  # 20 mm lids at 2.5 m
+PACKED_CAM = sb.camera(200, 200, PACKED_F)
+LID_CENTRES = [(60 + 40 * i, 60 + 40 * j) for i in range(3) for j in range(3)]
+
+
+def _packed_lids() -> np.ndarray:
+    """Intensity of a 3 x 3 pack of lids as bright as the film between them, each inside a
+    3 px dark rim recess: the disc differs from the wide ring around it by nothing."""
+    img = np.full((200, 200), 0.6, np.float32)
+    vv, uu = np.mgrid[0:200, 0:200]
+    for u, v in LID_CENTRES:
+        d = np.hypot(uu - u, vv - v)
+        img[(d > LID_PX) & (d <= LID_PX + RECESS_PX)] = 0.2
+    return img
+
+
+def test_lids_as_bright_as_their_neighbours_are_found_by_their_rim_band():
+    depth = np.full((200, 200), PACKED_Z, np.float32)
+    cap = Capture(intensity=_packed_lids(), points=PACKED_CAM.unproject_depth(depth), camera=PACKED_CAM)
+    free = np.ones((200, 200), bool)
+    none = np.zeros((0, 3))
+    plain = IntensityCircleRule(min_radius_m=0.008, max_radius_m=0.04)
+    assert intensity_circles(cap, free, np.zeros_like(free), none, PACKED_F, plain) == []
+    banded = IntensityCircleRule(min_radius_m=0.008, max_radius_m=0.04, edge_band=True)
+    found = intensity_circles(cap, free, np.zeros_like(free), none, PACKED_F, banded)
+    assert len(found) == 9
+    for u, v in LID_CENTRES:
+        best = min(found, key=lambda t: np.hypot(t[0] - u, t[1] - v))
+        assert np.hypot(best[0] - u, best[1] - v) < 1.0 and LID_PX - 1 <= best[2] <= LID_PX + RECESS_PX + 1
+
+
+def _lids_in_pieces() -> tuple[Capture, Regions]:
+    """The packed lids 0.4 m above the layer below; of each lid only a round piece off its centre
+    (7 px radius, 9 px off) is a region, the rest left to no region: depth noise broke it up."""
+    depth = np.full((200, 200), PACKED_Z + 0.4, np.float32)
+    labels = np.ones((200, 200), np.int32)  # 1: the layer below
+    vv, uu = np.mgrid[0:200, 0:200]
+    for k, (u, v) in enumerate(LID_CENTRES):
+        lid = np.hypot(uu - u, vv - v) <= LID_PX + RECESS_PX
+        depth[lid] = PACKED_Z
+        labels[lid] = 0
+        labels[lid & (np.hypot(uu - (u - 9), vv - v) <= 7)] = 2 + k
+    cap = Capture(intensity=_packed_lids(), points=PACKED_CAM.unproject_depth(depth), camera=PACKED_CAM)
+    return cap, Regions.from_labels(labels, cap)
+
+
+def _top_pixels(cls) -> np.ndarray:
+    tops = [i for i, lab in enumerate(cls.labels) if lab == "product_top"]
+    c = cls.regions.centroid[tops]
+    return np.c_[PACKED_F * c[:, 0] / c[:, 2] + PACKED_CAM.cx, PACKED_F * c[:, 1] / c[:, 2] + PACKED_CAM.cy]
+
+
+def test_pieces_of_a_lid_are_absorbed_into_its_intensity_circle():
+    cap, regions = _lids_in_pieces()
+    common = {"intensity_circles": True, "intensity_edge_band": True}
+    apart = AreaCircle(AreaCircle.Params(**common)).classify(cap, regions)
+    assert len(_top_pixels(apart)) == 18  # each piece and its lid's circle: two tops per product
+    cls = AreaCircle(AreaCircle.Params(**common, intensity_absorb_fragments=True)).classify(cap, regions)
+    uv = _top_pixels(cls)
+    assert len(uv) == 9
+    for u, v in LID_CENTRES:
+        assert np.hypot(uv[:, 0] - u, uv[:, 1] - v).min() < 1.0  # the node is the lid's centre
+    assert not np.isin(cls.regions.ids, np.arange(2, 11)).any()  # the pieces are gone
+
+
+@pytest.mark.parametrize(("offset_px", "n_found"), [(0, 0), (9, 9)])
+def test_a_top_concentric_with_the_circle_is_not_absorbed(offset_px, n_found):
+    """A cap inside its shoulder ring: the found cap's circle is concentric with the larger
+    intensity circle, which is then the same product, not a lid to absorb the cap into; a piece
+    off the centre is absorbed."""
+    depth = np.full((200, 200), PACKED_Z, np.float32)
+    cap = Capture(intensity=_packed_lids(), points=PACKED_CAM.unproject_depth(depth), camera=PACKED_CAM)
+    fragments = np.zeros((200, 200), np.int64)
+    vv, uu = np.mgrid[0:200, 0:200]
+    known = []
+    for k, (u, v) in enumerate(LID_CENTRES):
+        fragments[np.hypot(uu - (u - offset_px), vv - v) <= 6] = 1 + k
+        known.append((u - offset_px, v, 6.0))
+    rule = IntensityCircleRule(min_radius_m=0.008, max_radius_m=0.04, edge_band=True)
+    found = intensity_circles(cap, fragments == 0, fragments > 0, np.array(known), PACKED_F, rule, None, fragments)
+    assert len(found) == n_found
+    flat = fragments.ravel()
+    for _, _, _, pix in found:
+        assert np.unique(flat[pix][flat[pix] > 0]).size == 1  # its own piece, whole

@@ -1,0 +1,4 @@
+extends: ../default.yaml
+description: default without the rim-band test of intensity circles (disc against the wide ring only)
+classifier:
+  params: {intensity_edge_band: false}
