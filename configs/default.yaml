@@ -77,6 +77,7 @@ routes:
         row_gap_split: true      # beyond the paper: cut between lattice rows whose crossing edges are all
                                  # longer (a gap of a few mm between packs, inside the 5% / 4 mm tolerance)
         row_gap_z: 3.0           # ... by 3 standard errors of the pack's own edge noise (plugin default 4)
+        row_gap_min_px: 2.0      # ... and at least 2 pixels wide at the pack's depth (coarse pixels: 640x512)
         bridge_split: true       # ... and at a lone edge between two parts, shifted or lengthened (packs misaligned)
         centres_on_plane: true   # beyond the paper: on a noisy sensor (tops scattering > 3 mm about their
                                  # plane) each top centre takes the plane's depth along its ray

@@ -365,6 +365,10 @@ class SurfaceGraphGrouper(Stage):
         :mod:`plugins.pack_rows`."""
         row_gap_min_m: float = Field(default=0.003, ge=0.0, le=0.05)
         """``row_gap_split``: smallest median excess length of the edges across a row gap, metres."""
+        row_gap_min_px: float = Field(default=0.0, ge=0.0, le=20.0)
+        """``row_gap_split``: the smallest gap is also at least this many pixels at the pack's depth
+        (0 = off): the centres of tops a few pixels across carry sub-pixel biases that a whole row
+        shares, so at coarse pixels a gap under about a pixel is no evidence."""
         row_shift_min_m: float = Field(default=0.005, ge=0.0, le=0.05)
         """``row_gap_split``: smallest median sideways shift of the edges across a row boundary
         (two packs misaligned by that much), metres; above the ~4 mm by which the centres of one
@@ -399,6 +403,7 @@ class SurfaceGraphGrouper(Stage):
         # footprint from the pixel count (region normals of small tops are unreliable at their
         # rims, which inflates regions.area_m2); the layer's tilt is applied in _make_group
         cam = capture.camera
+        focal_px = float(np.sqrt(cam.fx * cam.fy))
         areas = regions.pixel_count[pos] * centres[:, 2] ** 2 / (cam.fx * cam.fy)
         n = len(ids)
         all_nodes = np.arange(n)
@@ -443,7 +448,7 @@ class SurfaceGraphGrouper(Stage):
         packs: list[tuple[PackSplit, float, np.ndarray]] = []
         for nodes, plane_n in layers:
             lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
-            splits = self._layer_splits(nodes, lp, ll, centres, plane_n)
+            splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px)
             set_aside: list[int] = []
             while p.drop_interlopers and len(set_aside) < _MAX_INTERLOPERS:
                 # a top left alone by the median cut with candidate edges to two or more tops sits
@@ -460,7 +465,7 @@ class SurfaceGraphGrouper(Stage):
                 set_aside.append(hub)
                 nodes = nodes[nodes != hub]
                 lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
-                splits = self._layer_splits(nodes, lp, ll, centres, plane_n)
+                splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px)
             nan = float("nan")
             splits += [PackSplit(np.array([k]), np.zeros(0, dtype=np.int64), nan, nan) for k in set_aside]
             layer_spacing = float(np.median(ll)) if len(ll) else float("nan")
@@ -516,12 +521,13 @@ class SurfaceGraphGrouper(Stage):
         return lp[cand], ll[cand]
 
     def _layer_splits(self, nodes: np.ndarray, lp: np.ndarray, ll: np.ndarray, centres: np.ndarray,
-                      plane_n: np.ndarray) -> list[PackSplit]:
+                      plane_n: np.ndarray, focal_px: float | None = None) -> list[PackSplit]:
         """Packs of one layer's candidate graph: median cut, then row splits (steps 4-5)."""
         fam = (direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, self.params.direction_tol_deg)
                if self.params.median_by_direction else np.zeros(len(lp), dtype=np.int64))
         return [split for comp in components(nodes, lp)
-                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, plane_n)]
+                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, plane_n,
+                                             focal_px)]
 
     def split_layers(self, comp: np.ndarray, centres: np.ndarray, normals: np.ndarray, pairs: np.ndarray,
                      rng: np.random.Generator) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
@@ -599,8 +605,9 @@ class SurfaceGraphGrouper(Stage):
         return out
 
     def split_rows(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
-                   plane_n: np.ndarray) -> list[PackSplit]:
-        """Each pack cut at its row gaps (``row_gap_split``; unchanged when off)."""
+                   plane_n: np.ndarray, focal_px: float | None = None) -> list[PackSplit]:
+        """Each pack cut at its row gaps (``row_gap_split``; unchanged when off). ``focal_px``
+        (the camera's focal length) sets the gap floor in pixels (``row_gap_min_px``)."""
         p = self.params
         if not p.row_gap_split:
             return splits
@@ -611,7 +618,10 @@ class SurfaceGraphGrouper(Stage):
                 continue
             local = np.full(len(centres), -1, dtype=np.int64)
             local[split.nodes] = np.arange(len(split.nodes))
-            parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], p.row_gap_min_m,
+            min_gap = p.row_gap_min_m
+            if p.row_gap_min_px > 0 and focal_px:
+                min_gap = max(min_gap, p.row_gap_min_px * float(np.median(centres[split.nodes, 2])) / focal_px)
+            parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], min_gap,
                                   p.row_gap_z, min_shift_m=p.row_shift_min_m, bridges=p.bridge_split,
                                   bridge_min_part=max(2, p.min_pack_products))
             if parts.max() == 0:

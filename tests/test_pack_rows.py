@@ -138,3 +138,26 @@ def test_surface_graph_splits_rendered_packs_only_with_the_rule():
     rows = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params, row_gap_split=True)).group(cap, regions, ids)
     assert [g.region_ids for g in rows.groups] == [tuple(range(1, 13)), tuple(range(13, 25))]
     assert len(rows.debug["edges_cut"]) == 3  # the three edges across the gap
+
+
+def _two_packs_3_5mm_apart(fx: float):
+    cam = sb.camera(int(480 * fx / 500.0), int(320 * fx / 500.0), fx=fx)
+    a = sb.pack(-2 * CAN_S - 0.00175, 0.0, 3, 4, CAN_S, 0.015, 0.30)
+    b = sb.pack(2 * CAN_S + 0.00175, 0.0, 3, 4, CAN_S, 0.015, 0.30)
+    scene = sb.Scene(discs=a + b)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    return cap, regions, tuple(int(r) for r in regions.ids)
+
+
+def test_row_gap_floor_in_pixels_holds_a_sub_pixel_gap_at_coarse_pixels_only():
+    """``row_gap_min_px: 2``: at 5 mm pixels (fx 500 at 2.5 m) a 3.5 mm gap is 0.7 px, no evidence
+    against the row-sharing biases of centroids a few pixels across, so the packs are not cut; at
+    1.25 mm pixels (fx 2000) the floor is 2.5 mm and the same gap is cut."""
+    params = {"tolerance_rel": 0.05, "neighbour_rule": "lattice", "median_by_direction": True,
+              "row_gap_split": True, "row_gap_min_px": 2.0}
+    grouper = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**params))
+    coarse = grouper.group(*_two_packs_3_5mm_apart(500.0))
+    assert [len(g.region_ids) for g in coarse.groups] == [24]
+    fine = grouper.group(*_two_packs_3_5mm_apart(2000.0))
+    assert sorted(len(g.region_ids) for g in fine.groups) == [12, 12]
