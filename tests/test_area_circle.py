@@ -112,18 +112,23 @@ def _disc_capture(h=120, w=120, z=2.5):
     return depth, cam
 
 
-@pytest.mark.parametrize("share", [0.0, 0.7])
-def test_a_cap_with_a_leaked_tail_is_trimmed_to_its_circle(share):
+def _classify_top(region: np.ndarray, share: float):
+    """(classification, index of region 1) of a (120, 120) top ``region`` 0.3 m above the floor,
+    classified with ``circle_min_region_share=share``."""
     depth, cam = _disc_capture()
-    vv, uu = np.mgrid[0:120, 0:120]
-    disc = (uu - 60) ** 2 + (vv - 60) ** 2 <= 11 ** 2
-    tail = (uu >= 60) & (uu < 95) & (np.abs(vv - 60) <= 3)  # film stuck to the cap
-    region = disc | tail
     depth[region] = 2.5
     cap = Capture(intensity=np.full(depth.shape, 0.5, np.float32), points=cam.unproject_depth(depth), camera=cam)
     labels = np.where(region, 1, 2).astype(np.int32)
     cls = AreaCircle(AreaCircle.Params(circle_min_region_share=share)).classify(cap, Regions.from_labels(labels, cap))
-    i = cls.regions.index_of[1]
+    return cls, cls.regions.index_of[1]
+
+
+@pytest.mark.parametrize("share", [0.0, 0.7])
+def test_a_cap_with_a_leaked_tail_is_trimmed_to_its_circle(share):
+    vv, uu = np.mgrid[0:120, 0:120]
+    disc = (uu - 60) ** 2 + (vv - 60) ** 2 <= 11 ** 2
+    tail = (uu >= 60) & (uu < 95) & (np.abs(vv - 60) <= 3)  # film stuck to the cap
+    cls, i = _classify_top(disc | tail, share)
     assert cls.labels[i] == "product_top"
     u, v, r = cls.details["circle"][i]
     assert (u, v) == pytest.approx((60, 60), abs=1.0) and r == pytest.approx(11, abs=1.5)
@@ -149,13 +154,8 @@ def test_an_oblong_carton_top_is_not_cut_down_to_a_circle_at_one_end(share, kept
     """A circle fits one rounded end of a carton product's oblong top; cut down to it, the top's
     centre moves 12 px (15 mm) off the product's. With ``circle_min_region_share`` the filled
     rectangle stays whole and centred."""
-    depth, cam = _disc_capture()
     region = _oblong_carton_top()
-    depth[region] = 2.5
-    cap = Capture(intensity=np.full(depth.shape, 0.5, np.float32), points=cam.unproject_depth(depth), camera=cam)
-    labels = np.where(region, 1, 2).astype(np.int32)
-    cls = AreaCircle(AreaCircle.Params(circle_min_region_share=share)).classify(cap, Regions.from_labels(labels, cap))
-    i = cls.regions.index_of[1]
+    cls, i = _classify_top(region, share)
     assert cls.labels[i] == "product_top"
     vv, uu = np.nonzero(cls.regions.labels == 1)
     off_px = abs(float(uu.mean()) - 60.0)
