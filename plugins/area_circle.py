@@ -338,19 +338,19 @@ class AreaCircle(Stage):
                                                      tol_px, p.circle_min_edge_support,
                                                      p.circle_min_coverage)
                     seen_in_part[i] = circ is not None
-                if circ is not None and p.circle_min_region_share > 0 and p.rect_min_fill < 1.0 and (
-                        circle_share(regions, int(regions.ids[i]), circ, tol_px) < p.circle_min_region_share
-                        and is_rectangular(regions, int(regions.ids[i]),
-                                           (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z),
-                                           p.rect_max_aspect, p.rect_min_fill)):
+                side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
+                oblong = (circ is not None and p.circle_min_region_share > 0 and p.rect_min_fill < 1.0
+                          and circle_share(regions, int(regions.ids[i]), circ, tol_px) < p.circle_min_region_share
+                          and is_rectangular(regions, int(regions.ids[i]), side_px, p.rect_max_aspect,
+                                             p.rect_min_fill))
+                if oblong:
                     circ = None  # a carton product's oblong top: its inscribed circle is no product top
                     seen_in_part[i] = False
                 if circ is not None:
                     labels[i] = PRODUCT_TOP
                     circles[i] = circ
-                elif p.rect_min_fill < 1.0 and is_rectangular(
-                        regions, int(regions.ids[i]), (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z),
-                        p.rect_max_aspect, p.rect_min_fill):
+                elif p.rect_min_fill < 1.0 and (oblong or is_rectangular(
+                        regions, int(regions.ids[i]), side_px, p.rect_max_aspect, p.rect_min_fill)):
                     labels[i] = PRODUCT_TOP  # a carton product's square top (shrink-wrapped packs)
                     if p.product_seam_split_rect and two_products[i]:
                         product_parts.append(i)  # ... or several pressed together, split where seams show

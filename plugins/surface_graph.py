@@ -368,7 +368,7 @@ class SurfaceGraphGrouper(Stage):
         row_gap_min_px: float = Field(default=0.0, ge=0.0, le=20.0)
         """``row_gap_split``: the smallest gap is also at least this many pixels at the pack's depth
         (0 = off): the centres of tops a few pixels across carry sub-pixel biases that a whole row
-        shares, so at coarse pixels a gap under about a pixel is no evidence."""
+        shares, so at coarse pixels a gap of a pixel or two is no evidence."""
         row_shift_min_m: float = Field(default=0.005, ge=0.0, le=0.05)
         """``row_gap_split``: smallest median sideways shift of the edges across a row boundary
         (two packs misaligned by that much), metres; above the ~4 mm by which the centres of one
