@@ -31,6 +31,8 @@ classifier:
     seam_min_side_m: 0.15        # each carton of such a split is at least 15 cm long
     seam_max_part_difference: 0.2 # ... and its parts' mean intensities differ by at most 20% of the brightest
                                  # (a carton printed light on one half and dark on the other is not cut)
+    seam_flap_check: true        # ... but a lone seam along the middle of the longer side is one carton's
+                                 # flap seam: cut there only when each half shows its own at its middle
     product_seam_split: true     # ... and a pack's carton products segmented as one region likewise
     product_seam_split_rect: true # ... also a region that passes as one rectangular product (two merged)
     intensity_circles: true      # beyond the paper: tops the sensor barely saw (black caps) as circles

@@ -153,6 +153,10 @@ class AreaCircle(Stage):
         parts when its print repeats with that period (identical cartons pressed together with no
         visible gap): every part must match the first with at least this normalised
         cross-correlation of the high-passed intensity."""
+        seam_flap_check: bool = False
+        """Beyond the paper: a box region is not split in two along the middle of its longer side
+        (where a regular slotted carton's flaps meet, often taped) unless each half shows its own
+        flap seam there too (two cartons side by side); product tops are not checked."""
         product_seam_split: bool = False
         """Beyond the paper: a level region without a circle that is too large for one product top
         is split at seams (the rule of ``seam_min_span``, parts at least ``rect_min_side_m``) when
@@ -306,8 +310,10 @@ class AreaCircle(Stage):
         seen_in_part = np.zeros(n, dtype=bool)  # product tops whose circle was found across dropouts
         seam_rule = SeamRule(min_span=p.seam_min_span, contrast=p.seam_contrast, min_side_m=p.seam_min_side_m,
                              max_parts=p.seam_max_parts, max_turn_deg=p.seam_max_turn_deg,
-                             repeat_min_ncc=p.seam_repeat_min_ncc, max_part_difference=p.seam_max_part_difference)
-        product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m)  # a pack's products
+                             repeat_min_ncc=p.seam_repeat_min_ncc, max_part_difference=p.seam_max_part_difference,
+                             flap_seams=p.seam_flap_check)
+        # a pack's carton products: no flap seams
+        product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m, flap_seams=False)
         two_products = (regions.area_m2 >= 2 * p.rect_min_side_m ** 2) & (p.seam_min_span > 0)  # room to split
         disc_regions: list[tuple[int, np.ndarray]] = []  # box regions made of touching discs
         for i in range(n):

@@ -53,6 +53,10 @@ class SeamRule:
     repeat_min_ncc: float = 0.0
     """Normalised cross-correlation of every part's print with the first one's that splits a
     surface without a seam; 0 disables the repeated-print cue."""
+    flap_seams: bool = False
+    """A seam along the middle of the surface's longer side is where a regular slotted carton's
+    flaps meet (often taped): a split into two there needs each half's own flap seam too, i.e.
+    seams at a quarter and three quarters as well (two cartons side by side)."""
 
 
 @dataclass(frozen=True)
@@ -186,7 +190,8 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
     ``contrast`` or a depth dropout within one pixel; a band only counts where the surface is at
     least half its widest, and that stands out from the bands around it (dense print shows
     evidence everywhere). ``accept(axis, cuts)``, when given, may veto a candidate (parts that do
-    not look alike); that turn then tries fewer parts."""
+    not look alike); that turn then tries fewer parts. With ``rule.flap_seams``, a split in two
+    across the shorter side also needs seams at its quarters (each carton's own flap seam)."""
     crop = np.ascontiguousarray(capture.intensity[s.b0:s.b1, s.a0:s.a1], dtype=np.float32)
     gx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
     gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
@@ -214,11 +219,16 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
         frac = seam / np.maximum(count, 1)
         frac[count < 0.5 * count.max(axis=1, keepdims=True)] = 0.0
         found = {k: _equal_cuts_all(frac, size, k, extent, -t0, rule.min_span) for k in range(2, k_max + 1)}
+        # a lone seam at the middle of the longer side may be one carton's flap seam (see flap_seams)
+        flaps = (_equal_cuts_all(frac, size, 4, extent, -t0, rule.min_span)[0]
+                 if rule.flap_seams and extent < max(s.extents) else None)
         for r, turn in enumerate(turns):  # the order of the turn-by-turn search: same choice
             for k in range(k_max, 1, -1):
                 if best is not None and k < best[0]:
                     break
                 cuts, weakest = found[k]
+                if k == 2 and flaps is not None and flaps[r] is None:
+                    continue  # one carton's flap seam, not two cartons
                 if cuts[r] is not None:
                     if best is None or k > best[0] or weakest[r] > best[1]:
                         candidate = (k, float(weakest[r]), s.axis(which, turn), cuts[r].astype(np.float64) + t0[r])

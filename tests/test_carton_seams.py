@@ -116,3 +116,36 @@ def test_a_vanishing_minimum_side_is_capped_not_a_crash():
     rule = SeamRule(min_span=1.0, contrast=0.1, min_side_m=5e-324, repeat_min_ncc=0.5)
     out = split_at_seams(cap, _regions(cap, truth), 1, rule, F)
     assert out is None or int(out[1].max()) <= rule.max_parts ** 2
+
+
+def _with_lines(cap: Capture, truth: np.ndarray, rows: list[int]) -> Capture:
+    """The capture's box tops plain grey (0.5, faint noise) with 2-pixel dark lines (0.2) along
+    the image rows ``rows`` (a flap seam, a joint between cartons)."""
+    noise = np.random.default_rng(1).normal(0.0, 0.01, truth.shape).astype(np.float32)
+    inten = np.float32(0.5) + noise
+    for r in rows:
+        inten[r:r + 2][truth[r:r + 2] > 0] = 0.2
+    return Capture(intensity=inten, points=cap.points, camera=CAM)
+
+
+FLAPS = SeamRule(min_span=0.8, contrast=0.1, min_side_m=0.1, flap_seams=True)
+
+
+def test_a_cartons_own_flap_seam_is_no_joint_but_two_cartons_with_theirs_are_split():
+    # one 0.50 x 0.36 m carton whose flaps meet along its middle (the longer side's direction)
+    _, cap, truth = _block(1, 1, size=(0.50, 0.36))
+    v = np.nonzero(truth > 0)[0]
+    one = _with_lines(cap, truth, [int(round((v.min() + v.max()) / 2))])
+    regions = _regions(one, truth)
+    assert int(split_at_seams(one, regions, 1, SEAMS, F)[1].max()) == 2  # without the check: cut in two
+    assert split_at_seams(one, regions, 1, FLAPS, F) is None
+    # two 0.50 x 0.18 m cartons side by side: the joint plus each carton's own flap seam
+    _, cap2, truth2 = _block(1, 2, size=(0.50, 0.18))
+    spans = [np.nonzero(truth2 == k)[0] for k in (1, 2)]
+    middles = [int(round((vk.min() + vk.max()) / 2)) for vk in spans]
+    joint = max(int(vk.min()) for vk in spans)  # first row of the lower carton
+    two = _with_lines(cap2, truth2, [*middles, joint - 1])
+    regions2 = _regions(two, truth2)
+    pix, part = split_at_seams(two, regions2, 1, FLAPS, F)
+    assert int(part.max()) == 2
+    assert min(_parts_match_truth(regions2, pix, part, truth2)) > 0.9
