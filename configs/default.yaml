@@ -95,4 +95,7 @@ routes:
 # engine-wide checks (their defaults, spelled out): a face reaching the image border is only partly
 # seen and not offered; a dim intensity image (10/12-bit data in a 16-bit PNG) is lifted before the stages
 image_border: {enabled: true, margin_m: 0.005}
+# beyond the paper: an item whose face, as the camera sees it, lies 80% inside a face more than 2 cm above
+# it would be hidden by that face (bottle shoulders under their caps' pack): not offered
+duplicates: {enabled: true, drop_hidden: true}
 photometric: {min_bright_level: 0.35, percentile: 99.5}

@@ -122,6 +122,10 @@ class DuplicatesSpec(_Strict):
     """Fraction of the smaller top face inside the larger one that makes it a duplicate."""
     same_level_m: float = Field(default=0.02, gt=0.0, le=0.5)
     """Top faces closer than this along the normal are at the same height, metres."""
+    drop_hidden: bool = False
+    """Also drop an item whose top face, as the camera sees it, lies ``min_shared_fraction``
+    inside the face of an item more than ``same_level_m`` above it: that face would hide it
+    (see ``framework.hidden``)."""
 
 
 class ImageBorderSpec(_Strict):

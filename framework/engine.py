@@ -15,12 +15,13 @@ from framework.config import LoadedConfig, load_config
 from framework.duplicates import find_duplicates
 from framework.errors import StageError
 from framework.graph import RoutingGraph, build_graph
+from framework.hidden import find_hidden
 from framework.image_border import border_overlap_px
 from framework.memory import retain_freed_memory
 from framework.photometric import normalised_capture
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.registry import StageRegistry
-from framework.types import Capture, Classification, Group, Grouping, Item, PoseFailure, Regions, Result
+from framework.types import Camera, Capture, Classification, Group, Grouping, Item, PoseFailure, Regions, Result
 
 TIMING_KEYS = ("segment", "classify", "group", "pose", "total")
 
@@ -157,7 +158,7 @@ class Engine:
         failures.extend(rejected)
         items, rejected = self._reject_at_border(items, capture)
         failures.extend(rejected)
-        items, rejected = self._drop_duplicates(items)
+        items, rejected = self._drop_duplicates(items, capture.camera)
         failures.extend(rejected)
         items.sort(key=lambda it: float(it.center[2]))
         timing["total"] = (time.perf_counter() - t_start) * 1000.0
@@ -203,14 +204,13 @@ class Engine:
                 region_ids=it.region_ids, label=it.label, stages=it.stages))
         return kept, rejected
 
-    def _drop_duplicates(self, items: list[Item]) -> tuple[list[Item], list[PoseFailure]]:
-        """Reject items whose top face lies mostly inside another item's at the same height."""
+    def _drop_duplicates(self, items: list[Item], camera: Camera) -> tuple[list[Item], list[PoseFailure]]:
+        """Reject items whose top face lies mostly inside another item's at the same height, and
+        (``duplicates.drop_hidden``) items the face of an item above them would hide."""
         spec = self.loaded.config.duplicates
         if not spec.enabled or len(items) < 2:
             return items, []
         dropped = find_duplicates(items, spec.min_shared_fraction, spec.same_level_m)
-        if not dropped:
-            return items, []
         rejected = []
         for i, (by, frac) in sorted(dropped.items()):
             it, other = items[i], items[by]
@@ -219,7 +219,18 @@ class Engine:
                 f"duplicate: {frac:.0%} of its top face lies inside the {other.kind} item's at "
                 f"({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m (camera frame), at the same height",
                 region_ids=it.region_ids, label=it.label, stages=it.stages))
-        return [it for i, it in enumerate(items) if i not in dropped], rejected
+        items = [it for i, it in enumerate(items) if i not in dropped]
+        if spec.drop_hidden and len(items) > 1:
+            hidden = find_hidden(items, camera, spec.min_shared_fraction, spec.same_level_m)
+            for i, (by, frac) in sorted(hidden.items()):
+                it, other = items[i], items[by]
+                c = other.center
+                rejected.append(PoseFailure(
+                    f"hidden: {frac:.0%} of its top face, as the camera sees it, lies inside the {other.kind} "
+                    f"item's at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m (camera frame), which is above it",
+                    region_ids=it.region_ids, label=it.label, stages=it.stages))
+            items = [it for i, it in enumerate(items) if i not in hidden]
+        return items, rejected
 
     @staticmethod
     def _estimate_all(pose: Any, capture: Capture, regions: Regions,
