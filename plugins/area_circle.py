@@ -165,6 +165,12 @@ class AreaCircle(Stage):
         """Beyond the paper: ``product_seam_split`` is also tried on regions that already pass as one
         rectangular product top (two or four carton products merged across a seam look like one
         larger carton)."""
+        box_product_split: bool = False
+        """Beyond the paper: a box-sized region that no carton seam splits is split at seams into
+        product tops (the rule of ``product_seam_split``) when every part is a rectangular product
+        top and a product top of the parts' size lies beside it at its level, one part spacing from
+        a part (within the surface graph's 4 mm / 5%): carton products of a pack segmented
+        together, next to the same pack's products found one by one (:func:`products_beside`)."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
         """Beyond the paper: a small region without a circle is still a product top when it is a
         filled rectangle (a carton's top in a shrink-wrapped pack) with sides of at least this..."""
@@ -373,6 +379,14 @@ class AreaCircle(Stage):
         splits = [(i, seam_rule, BOX) for i in seam_parts] + [(i, product_rule, PRODUCT_TOP) for i in product_parts]
         for i, rule, part_label in splits:
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
+            if parts is None and part_label == BOX and p.box_product_split:
+                parts = split_at_seams(capture, regions, int(regions.ids[i]), product_rule, f)
+                if parts is not None and not products_beside(capture, regions, i, *parts, labels[:n], up,
+                                                             p.support_step_m):
+                    parts = None
+                part_label = PRODUCT_TOP if parts is not None else BOX
+                if parts is not None:
+                    labels[i] = PRODUCT_TOP  # what the rectangle check below refuses stays a box
             if parts is None:
                 continue
             pix, part = parts
@@ -381,6 +395,8 @@ class AreaCircle(Stage):
                 side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
                 if not all(pixels_are_rectangle(regions.labels.shape, pix[part == k], side_px, p.rect_max_aspect,
                                                 p.rect_min_fill) for k in range(1, int(part.max()) + 1)):
+                    if rule is seam_rule:
+                        labels[i] = BOX  # a box whose parts are no product tops stays a box
                     continue
             k_parts = int(part.max())
             next_id = _write_parts(new_labels, pix, part, k_parts, next_id, split_ids, int(regions.ids[i]))
@@ -617,6 +633,64 @@ def _rings(regions: Regions, valid: np.ndarray, sel: np.ndarray, r: int) -> tupl
 
 _GROUND_SAMPLE_STRIDE = 4
 """Every 4th pixel in both directions is enough to tell how much of the scene lies below a level."""
+
+
+_BESIDE_M = 0.15
+"""``box_product_split``: product tops this far (centre to centre, beyond the region's own
+radius) are looked at."""
+_SAME_SIZE = 0.3
+"""... they must have the parts' pixel area (at the region's depth) within this fraction ..."""
+_LATTICE_TOL = (0.004, 0.05)
+"""... and continue the parts' lattice: lie one part spacing (within max(4 mm, 5%) of it, the
+surface graph's tolerance) from a part, along a direction in which the parts have that spacing."""
+_PARALLEL_DEG = 15.0
+
+
+def products_beside(capture: Capture, regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
+                    labels: list[str], up: np.ndarray, level_m: float) -> bool:
+    """Whether a product top as large as the parts of region ``i``'s split (``pix``: its flat
+    pixel indices, ``part``: 1..k per pixel, 0 on a seam) lies beside it within ``level_m`` of
+    its height along ``up`` and continues the parts' lattice (see :data:`_LATTICE_TOL`): the rest
+    of the pack these products belong to. (A pack segmented whole as one box has its neighbours
+    beyond a gap, off its lattice, and stays a box.)"""
+    k = int(part.max())
+    counts = np.bincount(part, minlength=k + 1)[1:]
+    c = regions.centroid[i].astype(np.float64)
+    tops = np.array([lab == PRODUCT_TOP for lab in labels], dtype=bool)
+    tops[i] = False
+    if k < 2 or not tops.any() or not np.isfinite(c).all() or c[2] <= 0:
+        return False
+    size = float(np.median(counts))
+    cj = regions.centroid[tops].astype(np.float64)
+    reach = _BESIDE_M + np.sqrt(float(regions.area_m2[i]) / np.pi)
+    scaled = regions.pixel_count[tops] * (cj[:, 2] / c[2]) ** 2  # pixels at region i's depth
+    cand = ((np.linalg.norm(cj - c, axis=1) <= reach) & (np.abs((cj - c) @ up) <= level_m)
+            & (np.abs(scaled - size) <= _SAME_SIZE * size))
+    if not cand.any():
+        return False
+    pts = capture.points.reshape(-1, 3)[pix].astype(np.float64)
+    ok = np.isfinite(pts).all(axis=1) & (part > 0)
+    sums = np.stack([np.bincount(part[ok], weights=pts[ok, d], minlength=k + 1) for d in range(3)], axis=1)
+    n_ok = np.bincount(part[ok], minlength=k + 1)
+    if (n_ok[1:] == 0).any():
+        return False
+    centres = sums[1:] / n_ok[1:, None]
+    inner = centres[None, :, :] - centres[:, None, :]  # [a, b]: part a to part b
+    inner_len = np.linalg.norm(inner, axis=2)
+    np.fill_diagonal(inner_len, np.inf)
+    cos_max = np.cos(np.radians(_PARALLEL_DEG))
+    for q in cj[cand]:
+        d = np.linalg.norm(centres - q, axis=1)
+        a = int(np.argmin(d))
+        v = (q - centres[a]) / max(d[a], 1e-12)
+        along = (inner[a] @ v) / np.maximum(inner_len[a], 1e-12)  # cosine, per other part
+        par = (np.abs(along) >= cos_max) & np.isfinite(inner_len[a])
+        if not par.any():
+            continue
+        spacing = float(inner_len[a][par].min())
+        if abs(d[a] - spacing) <= max(_LATTICE_TOL[0], _LATTICE_TOL[1] * spacing):
+            return True
+    return False
 
 
 def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:

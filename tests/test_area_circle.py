@@ -347,6 +347,46 @@ def test_two_carton_products_passing_as_one_rectangle_are_split():
     single = AreaCircle(AreaCircle.Params(**params, product_seam_split_rect=True)).classify(cap1, regions1)
     assert list(single.labels).count("product_top") == 1
 
+def _products_with_mates(gap_m: float):
+    """Twelve 60 x 60 mm carton products in two rows: the first three columns segmented as one
+    0.18 x 0.12 m region (box-sized), the other three columns, ``gap_m`` further along x, one
+    region each; dark seams between touching products. Returns the capture, the truth labels and
+    the regions."""
+    tops = [sb.BoxTop((j - 2.5) * 0.06 + (gap_m if j >= 3 else 0.0), (i - 0.5) * 0.06, 0.06, 0.06, 0.3)
+            for j in range(6) for i in range(2)]
+    scene = sb.Scene(boxes=tops)
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)
+    inten = cap.intensity.copy()
+    inten[_inner_seams(truth)] *= 0.4  # the thin gaps between the products are dark
+    cap = Capture(intensity=inten, points=cap.points, camera=cap.camera)
+    merged = (truth >= 1) & (truth <= 6)
+    regions = Regions.from_labels(np.where(truth == 0, 2, np.where(merged, 1, truth + 10)).astype(np.int32), cap)
+    return cap, truth, regions
+
+
+def test_carton_products_segmented_as_one_box_beside_their_pack_mates_become_product_tops():
+    """Beyond the paper: six 60 x 60 mm carton products of a pack segmented together make one
+    box-sized region; with box_product_split it is split at its seams into six product tops,
+    because the pack's other products continue their lattice beside it. Mates 2 cm away (another
+    pack) or none at all (a box with a printed grid) leave it one box."""
+    params = dict(seam_min_span=0.8, seam_min_side_m=0.15, product_seam_split=True)
+    cap, truth, regions = _products_with_mates(0.0)
+    off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
+    assert off.labels[list(off.regions.ids).index(1)] == "box"
+    on = AreaCircle(AreaCircle.Params(**params, box_product_split=True)).classify(cap, regions)
+    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    assert len(tops_found) == 12 and "box" not in on.labels
+    for t in range(1, 7):
+        assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
+    cap_gap, _, regions_gap = _products_with_mates(0.02)
+    apart = AreaCircle(AreaCircle.Params(**params, box_product_split=True)).classify(cap_gap, regions_gap)
+    assert apart.labels[list(apart.regions.ids).index(1)] == "box"
+    alone = Regions.from_labels(np.where((truth >= 1) & (truth <= 6), 1, 2).astype(np.int32), cap)
+    lone = AreaCircle(AreaCircle.Params(**params, box_product_split=True)).classify(cap, alone)
+    assert lone.labels[list(lone.regions.ids).index(1)] == "box" and "product_top" not in lone.labels
+
+
 def _border_fractions_per_region(cap, regions, ring_m, step_m, min_ring_px, noise_k):
     """Reference: each region's ring by its own elliptic dilation, its noise from np.median."""
     import cv2
