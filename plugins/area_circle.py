@@ -379,7 +379,8 @@ class AreaCircle(Stage):
         splits = [(i, seam_rule, BOX) for i in seam_parts] + [(i, product_rule, PRODUCT_TOP) for i in product_parts]
         for i, rule, part_label in splits:
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
-            if parts is None and part_label == BOX and p.box_product_split:
+            if (parts is None and part_label == BOX and p.box_product_split
+                    and tops_beside(regions, i, labels[:n], up, p.support_step_m).any()):
                 parts = split_at_seams(capture, regions, int(regions.ids[i]), product_rule, f)
                 if parts is not None and not products_beside(capture, regions, i, *parts, labels[:n], up,
                                                              p.support_step_m):
@@ -646,26 +647,43 @@ surface graph's tolerance) from a part, along a direction in which the parts hav
 _PARALLEL_DEG = 15.0
 
 
-def products_beside(capture: Capture, regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
-                    labels: list[str], up: np.ndarray, level_m: float) -> bool:
-    """Whether a product top as large as the parts of region ``i``'s split (``pix``: its flat
-    pixel indices, ``part``: 1..k per pixel, 0 on a seam) lies beside it within ``level_m`` of
-    its height along ``up`` and continues the parts' lattice (see :data:`_LATTICE_TOL`): the rest
-    of the pack these products belong to. (A pack segmented whole as one box has its neighbours
-    beyond a gap, off its lattice, and stays a box.)"""
-    k = int(part.max())
-    counts = np.bincount(part, minlength=k + 1)[1:]
-    c = regions.centroid[i].astype(np.float64)
+def tops_beside(regions: Regions, i: int, labels: list[str], up: np.ndarray, level_m: float) -> np.ndarray:
+    """(N,) bool: the product tops (by ``labels``) that touch region ``i`` (their bounding box
+    within a third of their own width of its box), centred within :data:`_BESIDE_M` of its
+    outline (its centre plus its equivalent radius) and within ``level_m`` of its height along
+    ``up``: the only tops that can continue a lattice of its parts."""
     tops = np.array([lab == PRODUCT_TOP for lab in labels], dtype=bool)
     tops[i] = False
-    if k < 2 or not tops.any() or not np.isfinite(c).all() or c[2] <= 0:
-        return False
-    size = float(np.median(counts))
-    cj = regions.centroid[tops].astype(np.float64)
+    c = regions.centroid[i].astype(np.float64)
+    if not tops.any() or not np.isfinite(c).all() or c[2] <= 0:
+        return np.zeros(len(labels), dtype=bool)
+    n = len(labels)
+    box, own = regions.bbox[:n].astype(np.float64), regions.bbox[i].astype(np.float64)
+    margin = 0.3 * np.sqrt(regions.pixel_count[:n].astype(np.float64))
+    touching = ((box[:, 0] - margin <= own[2]) & (box[:, 2] + margin >= own[0])
+                & (box[:, 1] - margin <= own[3]) & (box[:, 3] + margin >= own[1]))
+    d = regions.centroid[:n].astype(np.float64) - c
     reach = _BESIDE_M + np.sqrt(float(regions.area_m2[i]) / np.pi)
-    scaled = regions.pixel_count[tops] * (cj[:, 2] / c[2]) ** 2  # pixels at region i's depth
-    cand = ((np.linalg.norm(cj - c, axis=1) <= reach) & (np.abs((cj - c) @ up) <= level_m)
-            & (np.abs(scaled - size) <= _SAME_SIZE * size))
+    with np.errstate(invalid="ignore"):
+        return tops & touching & (np.linalg.norm(d, axis=1) <= reach) & (np.abs(d @ up) <= level_m)
+
+
+def products_beside(capture: Capture, regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
+                    labels: list[str], up: np.ndarray, level_m: float) -> bool:
+    """Whether a product top (see :func:`tops_beside`) as large as the parts of region ``i``'s
+    split (``pix``: its flat pixel indices, ``part``: 1..k per pixel, 0 on a seam) lies beside it
+    within ``level_m`` of its height along ``up`` and continues the parts' lattice (see
+    :data:`_LATTICE_TOL`): the rest of the pack these products belong to. (A pack segmented
+    whole as one box has its neighbours beyond a gap, off its lattice, and stays a box.)"""
+    k = int(part.max())
+    beside = tops_beside(regions, i, labels, up, level_m)
+    if k < 2 or not beside.any():
+        return False
+    size = float(np.median(np.bincount(part, minlength=k + 1)[1:]))
+    c = regions.centroid[i].astype(np.float64)
+    cj = regions.centroid[beside].astype(np.float64)
+    scaled = regions.pixel_count[beside] * (cj[:, 2] / c[2]) ** 2  # pixels at region i's depth
+    cand = np.abs(scaled - size) <= _SAME_SIZE * size
     if not cand.any():
         return False
     pts = capture.points.reshape(-1, 3)[pix].astype(np.float64)
