@@ -210,26 +210,14 @@ class Engine:
         spec = self.loaded.config.duplicates
         if not spec.enabled or len(items) < 2:
             return items, []
-        dropped = find_duplicates(items, spec.min_shared_fraction, spec.same_level_m)
-        rejected = []
-        for i, (by, frac) in sorted(dropped.items()):
-            it, other = items[i], items[by]
-            c = other.center
-            rejected.append(PoseFailure(
-                f"duplicate: {frac:.0%} of its top face lies inside the {other.kind} item's at "
-                f"({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m (camera frame), at the same height",
-                region_ids=it.region_ids, label=it.label, stages=it.stages))
-        items = [it for i, it in enumerate(items) if i not in dropped]
+        items, rejected = _without(items, find_duplicates(items, spec.min_shared_fraction, spec.same_level_m),
+                                   "duplicate: {frac:.0%} of its top face lies inside the {kind} item's at {at} "
+                                   "(camera frame), at the same height")
         if spec.drop_hidden and len(items) > 1:
-            hidden = find_hidden(items, camera, spec.min_shared_fraction, spec.same_level_m)
-            for i, (by, frac) in sorted(hidden.items()):
-                it, other = items[i], items[by]
-                c = other.center
-                rejected.append(PoseFailure(
-                    f"hidden: {frac:.0%} of its top face, as the camera sees it, lies inside the {other.kind} "
-                    f"item's at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m (camera frame), which is above it",
-                    region_ids=it.region_ids, label=it.label, stages=it.stages))
-            items = [it for i, it in enumerate(items) if i not in hidden]
+            items, hidden = _without(items, find_hidden(items, camera, spec.min_shared_fraction, spec.same_level_m),
+                                     "hidden: {frac:.0%} of its top face, as the camera sees it, lies inside the "
+                                     "{kind} item's at {at} (camera frame), which is above it")
+            rejected += hidden
         return items, rejected
 
     @staticmethod
@@ -278,3 +266,18 @@ class Engine:
         if not ok:
             raise self._fail("pose", plugin, ctx, capture, label,
                              "returned an item with a non-finite or non-rigid pose or a non-positive size")
+
+
+def _without(items: list[Item], dropped: dict[int, tuple[int, float]], reason: str
+             ) -> tuple[list[Item], list[PoseFailure]]:
+    """``items`` without the ``dropped`` ones (index -> (index of the item that displaces it,
+    shared fraction)), and a failure for each, its ``reason`` formatted with ``frac``, ``kind``
+    (the other item's) and ``at`` (the other item's centre, metres)."""
+    failures = []
+    for i, (by, frac) in sorted(dropped.items()):
+        it, other = items[i], items[by]
+        c = other.center
+        at = f"({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m"
+        failures.append(PoseFailure(reason.format(frac=frac, kind=other.kind, at=at),
+                                    region_ids=it.region_ids, label=it.label, stages=it.stages))
+    return [it for i, it in enumerate(items) if i not in dropped], failures
