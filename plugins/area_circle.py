@@ -379,15 +379,14 @@ class AreaCircle(Stage):
         splits = [(i, seam_rule, BOX) for i in seam_parts] + [(i, product_rule, PRODUCT_TOP) for i in product_parts]
         for i, rule, part_label in splits:
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
-            if (parts is None and part_label == BOX and p.box_product_split
-                    and tops_beside(regions, i, labels[:n], up, p.support_step_m).any()):
+            beside = (tops_beside(regions, i, labels[:n], up, p.support_step_m)
+                      if parts is None and part_label == BOX and p.box_product_split else None)
+            if beside is not None and beside.any():  # a pack's carton products segmented as one box?
                 parts = split_at_seams(capture, regions, int(regions.ids[i]), product_rule, f)
-                if parts is not None and not products_beside(capture, regions, i, *parts, labels[:n], up,
-                                                             p.support_step_m):
+                if parts is not None and products_beside(capture, regions, i, *parts, beside):
+                    part_label = PRODUCT_TOP  # (parts that are no rectangles leave it a box, below)
+                else:
                     parts = None
-                part_label = PRODUCT_TOP if parts is not None else BOX
-                if parts is not None:
-                    labels[i] = PRODUCT_TOP  # what the rectangle check below refuses stays a box
             if parts is None:
                 continue
             pix, part = parts
@@ -396,8 +395,6 @@ class AreaCircle(Stage):
                 side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
                 if not all(pixels_are_rectangle(regions.labels.shape, pix[part == k], side_px, p.rect_max_aspect,
                                                 p.rect_min_fill) for k in range(1, int(part.max()) + 1)):
-                    if rule is seam_rule:
-                        labels[i] = BOX  # a box whose parts are no product tops stays a box
                     continue
             k_parts = int(part.max())
             next_id = _write_parts(new_labels, pix, part, k_parts, next_id, split_ids, int(regions.ids[i]))
@@ -669,14 +666,13 @@ def tops_beside(regions: Regions, i: int, labels: list[str], up: np.ndarray, lev
 
 
 def products_beside(capture: Capture, regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
-                    labels: list[str], up: np.ndarray, level_m: float) -> bool:
-    """Whether a product top (see :func:`tops_beside`) as large as the parts of region ``i``'s
-    split (``pix``: its flat pixel indices, ``part``: 1..k per pixel, 0 on a seam) lies beside it
-    within ``level_m`` of its height along ``up`` and continues the parts' lattice (see
-    :data:`_LATTICE_TOL`): the rest of the pack these products belong to. (A pack segmented
-    whole as one box has its neighbours beyond a gap, off its lattice, and stays a box.)"""
+                    beside: np.ndarray) -> bool:
+    """Whether one of the product tops ``beside`` region ``i`` (a mask from :func:`tops_beside`)
+    is as large as the parts of its split (``pix``: its flat pixel indices, ``part``: 1..k per
+    pixel, 0 on a seam) and continues the parts' lattice (see :data:`_LATTICE_TOL`): the rest of
+    the pack these products belong to. (A pack segmented whole as one box has its neighbours
+    beyond a gap, off its lattice, and stays a box.)"""
     k = int(part.max())
-    beside = tops_beside(regions, i, labels, up, level_m)
     if k < 2 or not beside.any():
         return False
     size = float(np.median(np.bincount(part, minlength=k + 1)[1:]))
