@@ -37,6 +37,8 @@ classifier:
     product_seam_split_rect: true # ... also a region that passes as one rectangular product (two merged)
     box_product_split: true      # ... and a box-sized region, when a product top of its parts' size continues their
                                  # lattice beside it (a pack's carton products segmented together next to their mates)
+    box_product_lattice: true    # ... and a box region cut into "cartons" whose seams go on at product scale inside
+                                 # them (a layer of carton products pressed together) becomes those product tops
     intensity_circles: true      # beyond the paper: tops the sensor barely saw (black caps) as circles
                                  # in the intensity image over noise and unassigned pixels
     intensity_edge_band: true    # ... also a disc brighter than the thin band just outside it (a can lid

@@ -171,6 +171,12 @@ class AreaCircle(Stage):
         top and a product top of the parts' size lies beside it at its level, one part spacing from
         a part (within the surface graph's 4 mm / 5%): carton products of a pack segmented
         together, next to the same pack's products found one by one (:func:`products_beside`)."""
+        box_product_lattice: bool = False
+        """Beyond the paper: a box region that carton seams split into cartons is instead split into
+        product tops when its seams continue at product scale: the product-top split of the whole
+        region (the rule of ``product_seam_split``) gives at least four parts per carton part, each a
+        rectangular product top below ``box_min_area_m2`` (a layer of carton products pressed
+        together, whose seams the carton rule can only take a few at a time)."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
         """Beyond the paper: a small region without a circle is still a product top when it is a
         filled rectangle (a carton's top in a shrink-wrapped pack) with sides of at least this..."""
@@ -320,6 +326,7 @@ class AreaCircle(Stage):
                              flap_seams=p.seam_flap_check)
         # a pack's carton products: no flap seams
         product_rule = dataclasses.replace(seam_rule, min_side_m=p.rect_min_side_m, flap_seams=False)
+        lattice_rule = dataclasses.replace(product_rule, max_parts=max(product_rule.max_parts, 12))
         two_products = (regions.area_m2 >= 2 * p.rect_min_side_m ** 2) & (p.seam_min_span > 0)  # room to split
         disc_regions: list[tuple[int, np.ndarray]] = []  # box regions made of touching discs
         for i in range(n):
@@ -379,6 +386,11 @@ class AreaCircle(Stage):
         splits = [(i, seam_rule, BOX) for i in seam_parts] + [(i, product_rule, PRODUCT_TOP) for i in product_parts]
         for i, rule, part_label in splits:
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
+            part_labels: list[str] | None = None  # per part, when the parts differ
+            if parts is not None and part_label == BOX and p.box_product_lattice:
+                fine = product_lattice(capture, regions, i, int(parts[1].max()), lattice_rule, f, p)
+                if fine is not None:  # the "cartons" are blocks of a lattice of carton products
+                    parts, part_labels = fine[:2], fine[2]
             beside = (tops_beside(regions, i, labels[:n], up, p.support_step_m)
                       if parts is None and part_label == BOX and p.box_product_split else None)
             if beside is not None and beside.any():  # a pack's carton products segmented as one box?
@@ -398,7 +410,7 @@ class AreaCircle(Stage):
                     continue
             k_parts = int(part.max())
             next_id = _write_parts(new_labels, pix, part, k_parts, next_id, split_ids, int(regions.ids[i]))
-            labels.extend([part_label] * k_parts)
+            labels.extend(part_labels if part_labels is not None else [part_label] * k_parts)
             circles = np.vstack([circles, np.full((k_parts, 3), np.nan)])
             higher = np.append(higher, np.full(k_parts, higher[i]))
         for i, discs in disc_regions:
@@ -642,6 +654,8 @@ _LATTICE_TOL = (0.004, 0.05)
 """... and continue the parts' lattice: lie one part spacing (within max(4 mm, 5%) of it, the
 surface graph's tolerance) from a part, along a direction in which the parts have that spacing."""
 _PARALLEL_DEG = 15.0
+_LATTICE_MIN_SHARE = 0.8
+"""``box_product_lattice``: this share of a product-scale split's parts must be product tops."""
 
 
 def tops_beside(regions: Regions, i: int, labels: list[str], up: np.ndarray, level_m: float) -> np.ndarray:
@@ -705,6 +719,35 @@ def products_beside(capture: Capture, regions: Regions, i: int, pix: np.ndarray,
         if abs(d[a] - spacing) <= max(_LATTICE_TOL[0], _LATTICE_TOL[1] * spacing):
             return True
     return False
+
+
+def product_lattice(capture: Capture, regions: Regions, i: int, n_cartons: int, rule: SeamRule, f: float,
+                    p: AreaCircle.Params) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
+    """``(pixels, part, labels)`` of box region ``i`` split at product scale with ``rule`` (its flat
+    pixel indices, part 1..k per pixel, a label per part), when that split has at least four parts
+    per carton of its carton split (``n_cartons`` parts) and :data:`_LATTICE_MIN_SHARE` of the
+    parts are product tops: rectangles with sides within ``rect_min_side_m``..``rect_max_side_m``
+    and less metric area than ``box_min_area_m2``. Those parts are labelled product tops, the
+    others (a block the seams left whole, a torn part) noise. Else None (``box_product_lattice``)."""
+    parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
+    if parts is None:
+        return None
+    pix, part = parts
+    k = int(part.max())
+    if k < 4 * n_cartons:
+        return None
+    count = np.bincount(part, minlength=k + 1)[1:]
+    area_per_px = float(regions.area_m2[i]) / max(int(regions.pixel_count[i]), 1)
+    z = float(regions.centroid[i, 2])
+    side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
+    order = np.argsort(part, kind="stable")
+    ends = np.cumsum(np.bincount(part, minlength=k + 1))
+    ok = [bool(count[j - 1] * area_per_px < p.box_min_area_m2) and pixels_are_rectangle(
+        regions.labels.shape, pix[order[ends[j - 1]:ends[j]]], side_px, p.rect_max_aspect, p.rect_min_fill)
+        for j in range(1, k + 1)]
+    if sum(ok) < _LATTICE_MIN_SHARE * k:
+        return None
+    return pix, part, [PRODUCT_TOP if good else NOISE for good in ok]
 
 
 def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:
@@ -986,7 +1029,10 @@ def is_rectangular(regions: Regions, rid: int, side_px: tuple[float, float], max
 
 def pixels_are_rectangle(shape: tuple[int, int], pix: np.ndarray, side_px: tuple[float, float],
                          max_aspect: float, min_fill: float) -> bool:
-    """:func:`is_rectangular` for a set of flat pixel indices ``pix`` in an image of ``shape``."""
+    """:func:`is_rectangular` for a set of flat pixel indices ``pix`` in an image of ``shape``
+    (False when there are none)."""
+    if pix.size == 0:
+        return False
     vv, uu = np.divmod(pix, shape[1])
     mask = np.zeros((int(vv.max() - vv.min()) + 5, int(uu.max() - uu.min()) + 5), np.uint8)
     mask[vv - vv.min() + 2, uu - uu.min() + 2] = 255

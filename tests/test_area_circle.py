@@ -387,6 +387,45 @@ def test_carton_products_segmented_as_one_box_beside_their_pack_mates_become_pro
     assert lone.labels[list(lone.regions.ids).index(1)] == "box" and "product_top" not in lone.labels
 
 
+def _product_layer(columns: int, rows: int, side_m: float, seams: str):
+    """``columns`` x ``rows`` square tops of ``side_m`` pressed together and segmented as one
+    region, with dark seams (``"all"``: between every two, ``"cartons"``: only every third
+    column, i.e. between 3-column cartons). Returns the capture, truth labels and regions."""
+    tops = [sb.BoxTop((j - (columns - 1) / 2) * side_m, (i - (rows - 1) / 2) * side_m, side_m, side_m, 0.3)
+            for j in range(columns) for i in range(rows)]
+    scene = sb.Scene(boxes=tops)
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)
+    inten = cap.intensity.copy()
+    seam = _inner_seams(truth)
+    if seams == "cartons":  # truth ids run column by column: a carton is 3 columns of `rows` tops
+        carton = np.where(truth > 0, (truth - 1) // (3 * rows), -1)
+        seam &= cv2.morphologyEx(carton.astype(np.uint8) + 1, cv2.MORPH_GRADIENT, np.ones((2, 2), np.uint8)) > 0
+    inten[seam] *= 0.4
+    cap = Capture(intensity=inten, points=cap.points, camera=cap.camera)
+    regions = Regions.from_labels(np.where(truth > 0, 1, 2).astype(np.int32), cap)
+    return cap, truth, regions
+
+
+def test_a_layer_of_carton_products_cut_into_cartons_becomes_product_tops():
+    """Beyond the paper: a 6 x 3 layer of 60 mm carton products segmented as one region is cut by
+    the carton rule into two 0.18 x 0.18 m "cartons"; with box_product_lattice the seams inside
+    them show they are products, and the region becomes the 18 product tops. Two cartons with no
+    seams inside stay two boxes."""
+    params = dict(seam_min_span=0.8, seam_min_side_m=0.15, product_seam_split=True)
+    cap, truth, regions = _product_layer(6, 3, 0.06, "all")
+    off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
+    assert list(off.labels).count("box") == 2 and "product_top" not in off.labels
+    on = AreaCircle(AreaCircle.Params(**params, box_product_lattice=True)).classify(cap, regions)
+    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    assert len(tops_found) == 18 and "box" not in on.labels
+    for t in range(1, 19):
+        assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
+    cap2, _, regions2 = _product_layer(6, 3, 0.06, "cartons")
+    plain = AreaCircle(AreaCircle.Params(**params, box_product_lattice=True)).classify(cap2, regions2)
+    assert list(plain.labels).count("box") == 2 and "product_top" not in plain.labels
+
+
 def _border_fractions_per_region(cap, regions, ring_m, step_m, min_ring_px, noise_k):
     """Reference: each region's ring by its own elliptic dilation, its noise from np.median."""
     import cv2
