@@ -138,9 +138,14 @@ def split_once(capture: Capture, shape: tuple[int, int], pix: np.ndarray, px_per
 def _parts(surface: _Surface, axis: np.ndarray, cuts: np.ndarray) -> np.ndarray:
     """Part 1..k per surface pixel for the cuts along ``axis`` (0 on a seam)."""
     t = surface.positions(axis)
-    part = (np.searchsorted(cuts, t, side="right") + 1).astype(np.int64)
-    part[(np.abs(t[:, None] - cuts[None, :]) < 0.5).any(axis=1)] = 0  # the seam pixels belong to no part
-    return part
+    cuts = np.sort(cuts)
+    after = np.searchsorted(cuts, t, side="right")  # cuts[after - 1] <= t < cuts[after]
+    part = after + 1
+    # the seam pixels (within half a pixel of a cut: the cut at or below t, or the next) belong to no part
+    below = np.take(cuts, np.maximum(after - 1, 0)) if len(cuts) else np.full(t.shape, np.inf)
+    above = np.take(cuts, np.minimum(after, len(cuts) - 1)) if len(cuts) else np.full(t.shape, np.inf)
+    part[(np.abs(t - below) < 0.5) | (np.abs(t - above) < 0.5)] = 0
+    return part.astype(np.int64, copy=False)
 
 
 def parts_look_alike(intensity: np.ndarray, part: np.ndarray, max_difference: float) -> bool:
@@ -218,6 +223,8 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
         seam = np.bincount(bins[:, seam_px].ravel(), minlength=len(turns) * width).reshape(len(turns), width)
         frac = seam / np.maximum(count, 1)
         frac[count < 0.5 * count.max(axis=1, keepdims=True)] = 0.0
+        if not (frac >= rule.min_span).any():
+            continue  # no band anywhere has the evidence of a seam: no split along this axis
         found = {k: _equal_cuts_all(frac, size, k, extent, -t0, rule.min_span) for k in range(2, k_max + 1)}
         # a lone seam at the middle of the longer side may be one carton's flap seam (see flap_seams)
         flaps = (_equal_cuts_all(frac, size, 4, extent, -t0, rule.min_span)[0]
@@ -247,27 +254,21 @@ def _equal_cuts_all(frac: np.ndarray, size: np.ndarray, k: int, extent: float, c
     window by ``_SEAM_PROMINENCE`` over the window's median (dense print); and the weakest cut's
     evidence per row."""
     rows = np.arange(frac.shape[0])
-    ok = np.ones(frac.shape[0], bool)
-    cut_bins, strength = [], []
-    for j in range(1, k):
-        centre = centre_bin + (j / k - 0.5) * extent
-        lo = np.maximum(0, np.floor(centre - _CUT_WINDOW * extent)).astype(np.int64)
-        hi = np.minimum(size, np.ceil(centre + _CUT_WINDOW * extent) + 1).astype(np.int64)
-        n = hi - lo
-        ok &= n > 0
-        span = max(1, int(n.max()))
-        idx = lo[:, None] + np.arange(span)[None, :]
-        inside = np.arange(span)[None, :] < n[:, None]
-        window = frac[rows[:, None], np.minimum(idx, frac.shape[1] - 1)]
-        cut = lo + np.where(inside, window, -np.inf).argmax(axis=1)
-        median = _row_medians(window, np.maximum(n, 1))
-        value = frac[rows, np.minimum(cut, frac.shape[1] - 1)]
-        ok &= ~((value < min_span) | (value < median + _SEAM_PROMINENCE))
-        cut_bins.append(cut)
-        strength.append(value)
-    cuts = np.stack(cut_bins, axis=1)
-    weakest = np.stack(strength, axis=1).min(axis=1)
-    return [cuts[r] if ok[r] else None for r in rows.tolist()], weakest
+    j = np.arange(1, k, dtype=np.float64)
+    centre = centre_bin[:, None] + (j[None, :] / k - 0.5) * extent  # (R, k - 1): every cut of every row
+    lo = np.maximum(0, np.floor(centre - _CUT_WINDOW * extent)).astype(np.int64)
+    hi = np.minimum(size[:, None], np.ceil(centre + _CUT_WINDOW * extent) + 1).astype(np.int64)
+    n = hi - lo
+    span = max(1, int(n.max()))
+    idx = lo[:, :, None] + np.arange(span)[None, None, :]
+    inside = np.arange(span)[None, None, :] < n[:, :, None]
+    window = frac[rows[:, None, None], np.minimum(idx, frac.shape[1] - 1)]
+    cut = lo + np.where(inside, window, -np.inf).argmax(axis=2)
+    median = _row_medians(window.reshape(-1, span), np.maximum(n, 1).reshape(-1)).reshape(n.shape)
+    value = frac[rows[:, None], np.minimum(cut, frac.shape[1] - 1)]
+    ok = (n > 0).all(axis=1) & ~((value < min_span) | (value < median + _SEAM_PROMINENCE)).any(axis=1)
+    weakest = value.min(axis=1)
+    return [cut[r] if ok[r] else None for r in rows.tolist()], weakest
 
 
 def _row_medians(values: np.ndarray, n: np.ndarray) -> np.ndarray:
