@@ -52,7 +52,7 @@ from framework.geometry import masked_box_filter
 from framework.hookspecs import hookimpl
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Camera, Capture, Classification, Regions
-from plugins.carton_seams import SeamRule, split_at_seams
+from plugins.carton_seams import SeamRule, split_at_seams, split_pixels
 from plugins.circle_evidence import circle_evidence, hole_filled, outline_distance
 from plugins.intensity_tops import IntensityCircleRule, intensity_circles
 from plugins.touching_discs import DiscRule, disc_parts, touching_discs
@@ -388,7 +388,7 @@ class AreaCircle(Stage):
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
             part_labels: list[str] | None = None  # per part, when the parts differ
             if parts is not None and part_label == BOX and p.box_product_lattice:
-                fine = product_lattice(capture, regions, i, int(parts[1].max()), lattice_rule, f, p)
+                fine = product_lattice(capture, regions, i, parts, lattice_rule, f, p)
                 if fine is not None:  # the "cartons" are blocks of a lattice of carton products
                     parts, part_labels = fine[:2], fine[2]
             beside = (tops_beside(regions, i, labels[:n], up, p.support_step_m)
@@ -721,14 +721,21 @@ def products_beside(capture: Capture, regions: Regions, i: int, pix: np.ndarray,
     return False
 
 
-def product_lattice(capture: Capture, regions: Regions, i: int, n_cartons: int, rule: SeamRule, f: float,
-                    p: AreaCircle.Params) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
+def product_lattice(capture: Capture, regions: Regions, i: int, cartons: tuple[np.ndarray, np.ndarray],
+                    rule: SeamRule, f: float, p: AreaCircle.Params) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
     """``(pixels, part, labels)`` of box region ``i`` split at product scale with ``rule`` (its flat
-    pixel indices, part 1..k per pixel, a label per part), when that split has at least four parts
-    per carton of its carton split (``n_cartons`` parts) and :data:`_LATTICE_MIN_SHARE` of the
-    parts are product tops: rectangles with sides within ``rect_min_side_m``..``rect_max_side_m``
-    and less metric area than ``box_min_area_m2``. Those parts are labelled product tops, the
-    others (a block the seams left whole, a torn part) noise. Else None (``box_product_lattice``)."""
+    pixel indices, part 1..k per pixel, a label per part), when its carton split ``cartons``
+    (pixels and carton part 1..K per pixel) goes on at product scale: the first carton alone
+    splits into at least four parts (else it is one carton, and nothing more is tried), the whole
+    region into at least four per carton, and :data:`_LATTICE_MIN_SHARE` of the parts are product
+    tops: rectangles with sides within ``rect_min_side_m``..``rect_max_side_m`` and less metric
+    area than ``box_min_area_m2``. Those parts are labelled product tops, the others (a block the
+    seams left whole, a torn part) noise. Else None (``box_product_lattice``)."""
+    n_cartons = int(cartons[1].max())
+    z = float(regions.centroid[i, 2])
+    first = split_pixels(capture, regions.labels.shape, cartons[0][cartons[1] == 1], f / z, rule)
+    if first is None or int(first.max()) < 4:
+        return None
     parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
     if parts is None:
         return None
@@ -738,7 +745,6 @@ def product_lattice(capture: Capture, regions: Regions, i: int, n_cartons: int, 
         return None
     count = np.bincount(part, minlength=k + 1)[1:]
     area_per_px = float(regions.area_m2[i]) / max(int(regions.pixel_count[i]), 1)
-    z = float(regions.centroid[i, 2])
     side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
     order = np.argsort(part, kind="stable")
     ends = np.cumsum(np.bincount(part, minlength=k + 1))

@@ -94,20 +94,27 @@ def split_at_seams(capture: Capture, regions: Regions, rid: int, rule: SeamRule,
     z = float(regions.centroid[regions.index_of[rid], 2])
     if pix.size < 100 or not z > 0:
         return None
-    px_per_m = f / z
+    part = split_pixels(capture, regions.labels.shape, pix, f / z, rule)
+    return None if part is None else (pix, part)
+
+
+def split_pixels(capture: Capture, shape: tuple[int, int], pix: np.ndarray, px_per_m: float,
+                 rule: SeamRule) -> np.ndarray | None:
+    """:func:`split_at_seams` of the surface ``pix`` (flat indices in an image of ``shape``) at
+    ``px_per_m`` pixels per metre: part 1..k per pixel (0 on a seam), or None when it is one part."""
     part = np.ones(pix.size, np.int64)
     todo, n_parts = [1], 1
     while todo:
         k = todo.pop()
         sel = np.nonzero(part == k)[0]
-        sub = split_once(capture, regions.labels.shape, pix[sel], px_per_m, rule)
+        sub = split_once(capture, shape, pix[sel], px_per_m, rule)
         if sub is None:
             continue
         n_new = int(sub.max())
         part[sel] = np.where(sub == 1, k, np.where(sub > 1, sub + n_parts - 1, 0))
         todo.extend([k, *range(n_parts + 1, n_parts + n_new)])
         n_parts += n_new - 1
-    return (pix, part) if n_parts > 1 else None
+    return part if n_parts > 1 else None
 
 
 def split_once(capture: Capture, shape: tuple[int, int], pix: np.ndarray, px_per_m: float,
