@@ -170,11 +170,12 @@ class AreaCircle(Stage):
         product tops (the rule of ``product_seam_split``) when every part is a rectangular product
         top and a product top of the parts' size lies beside it at its level, one part spacing from
         a part (within the surface graph's 4 mm / 5%): carton products of a pack segmented
-        together, next to the same pack's products found one by one (:func:`products_beside`)."""
+        together, next to the same pack's products found one by one (:func:`products_beside`).
+        Tried after the other splits, so the tops they made count as neighbours too."""
         box_product_lattice: bool = False
         """Beyond the paper: a box region that carton seams split into cartons is instead split into
         product tops when its seams continue at product scale: the product-top split of the whole
-        region (the rule of ``product_seam_split``) gives at least four parts per carton part, each a
+        region (the rule of ``product_seam_split``) gives at least three parts per carton part, each a
         rectangular product top below ``box_min_area_m2`` (a layer of carton products pressed
         together, whose seams the carton rule can only take a few at a time)."""
         rect_min_side_m: float = Field(default=0.025, gt=0.0, le=0.5)
@@ -384,6 +385,24 @@ class AreaCircle(Stage):
         split_ids: list[int] = []
         next_id = int(new_labels.max()) + 1
         splits = [(i, seam_rule, BOX) for i in seam_parts] + [(i, product_rule, PRODUCT_TOP) for i in product_parts]
+        known = KnownTops.of(regions, np.array([lab == PRODUCT_TOP for lab in labels[:n]], dtype=bool))
+        beside_later: list[int] = []  # boxes no seam split: carton products beside tops? (after the splits)
+
+        def write(i: int, pix: np.ndarray, part: np.ndarray, part_labels: list[str]) -> None:
+            nonlocal next_id, circles, higher
+            k_parts = int(part.max())
+            next_id = _write_parts(new_labels, pix, part, k_parts, next_id, split_ids, int(regions.ids[i]))
+            labels.extend(part_labels)
+            circles = np.vstack([circles, np.full((k_parts, 3), np.nan)])
+            higher = np.append(higher, np.full(k_parts, higher[i]))
+            known.add(capture, regions.labels.shape[1], pix, part, [lab == PRODUCT_TOP for lab in part_labels])
+
+        def all_rectangles(i: int, pix: np.ndarray, part: np.ndarray) -> bool:
+            z = float(regions.centroid[i, 2])
+            side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
+            return all(pixels_are_rectangle(regions.labels.shape, pix[part == k], side_px, p.rect_max_aspect,
+                                            p.rect_min_fill) for k in range(1, int(part.max()) + 1))
+
         for i, rule, part_label in splits:
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
             part_labels: list[str] | None = None  # per part, when the parts differ
@@ -391,28 +410,21 @@ class AreaCircle(Stage):
                 fine = product_lattice(capture, regions, i, parts, lattice_rule, f, p)
                 if fine is not None:  # the "cartons" are blocks of a lattice of carton products
                     parts, part_labels = fine[:2], fine[2]
-            beside = (tops_beside(regions, i, labels[:n], up, p.support_step_m)
-                      if parts is None and part_label == BOX and p.box_product_split else None)
-            if beside is not None and beside.any():  # a pack's carton products segmented as one box?
-                parts = split_at_seams(capture, regions, int(regions.ids[i]), product_rule, f)
-                if parts is not None and products_beside(capture, regions, i, *parts, beside):
-                    part_label = PRODUCT_TOP  # (parts that are no rectangles leave it a box, below)
-                else:
-                    parts = None
             if parts is None:
+                if part_label == BOX and p.box_product_split:
+                    beside_later.append(i)
                 continue
-            pix, part = parts
-            if part_label == PRODUCT_TOP:
-                z = float(regions.centroid[i, 2])
-                side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
-                if not all(pixels_are_rectangle(regions.labels.shape, pix[part == k], side_px, p.rect_max_aspect,
-                                                p.rect_min_fill) for k in range(1, int(part.max()) + 1)):
-                    continue
-            k_parts = int(part.max())
-            next_id = _write_parts(new_labels, pix, part, k_parts, next_id, split_ids, int(regions.ids[i]))
-            labels.extend(part_labels if part_labels is not None else [part_label] * k_parts)
-            circles = np.vstack([circles, np.full((k_parts, 3), np.nan)])
-            higher = np.append(higher, np.full(k_parts, higher[i]))
+            if part_label == PRODUCT_TOP and not all_rectangles(i, *parts):
+                continue
+            write(i, *parts, part_labels if part_labels is not None else [part_label] * int(parts[1].max()))
+        for i in beside_later:  # a pack's carton products segmented as one box, its mates found beside it?
+            beside = tops_beside(known, regions, i, up, p.support_step_m)
+            if not beside.any():
+                continue
+            parts = split_at_seams(capture, regions, int(regions.ids[i]), product_rule, f)
+            if parts is not None and products_beside(capture, regions, i, *parts, known, beside) and \
+                    all_rectangles(i, *parts):  # (parts that are no rectangles leave it a box)
+                write(i, *parts, [PRODUCT_TOP] * int(parts[1].max()))
         for i, discs in disc_regions:
             pix = regions.pixels(int(regions.ids[i]))
             part = disc_parts(pix, regions.labels.shape[1], discs, self._edge_tol_px(regions, i, f))
@@ -655,44 +667,85 @@ _LATTICE_TOL = (0.004, 0.05)
 surface graph's tolerance) from a part, along a direction in which the parts have that spacing."""
 _PARALLEL_DEG = 15.0
 _LATTICE_MIN_SHARE = 0.8
-"""``box_product_lattice``: this share of a product-scale split's parts must be product tops."""
+"""``box_product_lattice``: this share of a product-scale split's parts must be product tops ..."""
+_LATTICE_MIN_PER_CARTON = 3
+"""... and there must be this many per carton part (a carton's own flap seam halves it: two)."""
 
 
-def tops_beside(regions: Regions, i: int, labels: list[str], up: np.ndarray, level_m: float) -> np.ndarray:
-    """(N,) bool: the product tops (by ``labels``) that touch region ``i`` (their bounding box
+@dataclasses.dataclass
+class KnownTops:
+    """The product tops known so far in a classification (``box_product_split`` looks among
+    them): those of the first pass, then the parts of each split labelled product tops.
+    ``centroid`` (M, 3) metres, ``bbox`` (M, 4) ``[u0, v0, u1, v1]`` inclusive, ``pixel_count`` (M,)."""
+
+    centroid: np.ndarray
+    bbox: np.ndarray
+    pixel_count: np.ndarray
+
+    @classmethod
+    def of(cls, regions: Regions, is_top: np.ndarray) -> KnownTops:
+        """The regions flagged by ``is_top`` (N,)."""
+        return cls(regions.centroid[is_top].astype(np.float64), regions.bbox[is_top].astype(np.float64),
+                   regions.pixel_count[is_top].astype(np.float64))
+
+    def add(self, capture: Capture, width: int, pix: np.ndarray, part: np.ndarray, is_top: list[bool]) -> None:
+        """Add the parts ``k`` (1-based, ``is_top[k - 1]``) of a split: ``pix`` flat pixel indices
+        in an image ``width`` wide, ``part`` 1..k per pixel (0 on a seam)."""
+        keep = np.flatnonzero(np.asarray(is_top, dtype=bool)) + 1
+        if not keep.size:
+            return
+        sel = np.isin(part, keep)
+        sub, pp = pix[sel], part[sel]
+        pts = capture.points.reshape(-1, 3)[sub].astype(np.float64)
+        k = int(part.max()) + 1
+        count = np.bincount(pp, minlength=k)[keep].astype(np.float64)
+        cen = np.stack([np.bincount(pp, weights=pts[:, d], minlength=k)[keep] for d in range(3)], axis=1)
+        cen /= np.maximum(count, 1.0)[:, None]
+        vv, uu = np.divmod(sub, width)
+        box = np.empty((keep.size, 4))
+        for j, col in enumerate((uu, vv)):
+            lo = np.full(k, np.inf)
+            hi = np.full(k, -np.inf)
+            np.minimum.at(lo, pp, col)
+            np.maximum.at(hi, pp, col)
+            box[:, j], box[:, j + 2] = lo[keep], hi[keep]
+        self.centroid = np.vstack([self.centroid, cen])
+        self.bbox = np.vstack([self.bbox, box])
+        self.pixel_count = np.concatenate([self.pixel_count, count])
+
+
+def tops_beside(tops: KnownTops, regions: Regions, i: int, up: np.ndarray, level_m: float) -> np.ndarray:
+    """(M,) bool over ``tops``: the product tops that touch region ``i`` (their bounding box
     within a third of their own width of its box), centred within :data:`_BESIDE_M` of its
     outline (its centre plus its equivalent radius) and within ``level_m`` of its height along
     ``up``: the only tops that can continue a lattice of its parts."""
-    tops = np.array([lab == PRODUCT_TOP for lab in labels], dtype=bool)
-    tops[i] = False
     c = regions.centroid[i].astype(np.float64)
-    if not tops.any() or not np.isfinite(c).all() or c[2] <= 0:
-        return np.zeros(len(labels), dtype=bool)
-    n = len(labels)
-    box, own = regions.bbox[:n].astype(np.float64), regions.bbox[i].astype(np.float64)
-    margin = 0.3 * np.sqrt(regions.pixel_count[:n].astype(np.float64))
+    if not len(tops.pixel_count) or not np.isfinite(c).all() or c[2] <= 0:
+        return np.zeros(len(tops.pixel_count), dtype=bool)
+    box, own = tops.bbox, regions.bbox[i].astype(np.float64)
+    margin = 0.3 * np.sqrt(tops.pixel_count)
     touching = ((box[:, 0] - margin <= own[2]) & (box[:, 2] + margin >= own[0])
                 & (box[:, 1] - margin <= own[3]) & (box[:, 3] + margin >= own[1]))
-    d = regions.centroid[:n].astype(np.float64) - c
+    d = tops.centroid - c
     reach = _BESIDE_M + np.sqrt(float(regions.area_m2[i]) / np.pi)
     with np.errstate(invalid="ignore"):
-        return tops & touching & (np.linalg.norm(d, axis=1) <= reach) & (np.abs(d @ up) <= level_m)
+        return touching & (np.linalg.norm(d, axis=1) <= reach) & (np.abs(d @ up) <= level_m)
 
 
 def products_beside(capture: Capture, regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
-                    beside: np.ndarray) -> bool:
-    """Whether one of the product tops ``beside`` region ``i`` (a mask from :func:`tops_beside`)
-    is as large as the parts of its split (``pix``: its flat pixel indices, ``part``: 1..k per
-    pixel, 0 on a seam) and continues the parts' lattice (see :data:`_LATTICE_TOL`): the rest of
-    the pack these products belong to. (A pack segmented whole as one box has its neighbours
-    beyond a gap, off its lattice, and stays a box.)"""
+                    tops: KnownTops, beside: np.ndarray) -> bool:
+    """Whether one of the product tops ``beside`` region ``i`` (a mask over ``tops`` from
+    :func:`tops_beside`) is as large as the parts of its split (``pix``: its flat pixel indices,
+    ``part``: 1..k per pixel, 0 on a seam) and continues the parts' lattice (see
+    :data:`_LATTICE_TOL`): the rest of the pack these products belong to. (A pack segmented whole
+    as one box has its neighbours beyond a gap, off its lattice, and stays a box.)"""
     k = int(part.max())
     if k < 2 or not beside.any():
         return False
     size = float(np.median(np.bincount(part, minlength=k + 1)[1:]))
     c = regions.centroid[i].astype(np.float64)
-    cj = regions.centroid[beside].astype(np.float64)
-    scaled = regions.pixel_count[beside] * (cj[:, 2] / c[2]) ** 2  # pixels at region i's depth
+    cj = tops.centroid[beside]
+    scaled = tops.pixel_count[beside] * (cj[:, 2] / c[2]) ** 2  # pixels at region i's depth
     cand = np.abs(scaled - size) <= _SAME_SIZE * size
     if not cand.any():
         return False
@@ -726,22 +779,22 @@ def product_lattice(capture: Capture, regions: Regions, i: int, cartons: tuple[n
     """``(pixels, part, labels)`` of box region ``i`` split at product scale with ``rule`` (its flat
     pixel indices, part 1..k per pixel, a label per part), when its carton split ``cartons``
     (pixels and carton part 1..K per pixel) goes on at product scale: the first carton alone
-    splits into at least four parts (else it is one carton, and nothing more is tried), the whole
-    region into at least four per carton, and :data:`_LATTICE_MIN_SHARE` of the parts are product
+    splits into at least :data:`_LATTICE_MIN_PER_CARTON` parts (else it is one carton, and nothing
+    more is tried), the whole region into that many per carton, and :data:`_LATTICE_MIN_SHARE` of the parts are product
     tops: rectangles with sides within ``rect_min_side_m``..``rect_max_side_m`` and less metric
     area than ``box_min_area_m2``. Those parts are labelled product tops, the others (a block the
     seams left whole, a torn part) noise. Else None (``box_product_lattice``)."""
     n_cartons = int(cartons[1].max())
     z = float(regions.centroid[i, 2])
     first = split_pixels(capture, regions.labels.shape, cartons[0][cartons[1] == 1], f / z, rule)
-    if first is None or int(first.max()) < 4:
+    if first is None or int(first.max()) < _LATTICE_MIN_PER_CARTON:
         return None
     parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
     if parts is None:
         return None
     pix, part = parts
     k = int(part.max())
-    if k < 4 * n_cartons:
+    if k < _LATTICE_MIN_PER_CARTON * n_cartons:
         return None
     count = np.bincount(part, minlength=k + 1)[1:]
     area_per_px = float(regions.area_m2[i]) / max(int(regions.pixel_count[i]), 1)

@@ -426,6 +426,24 @@ def test_a_layer_of_carton_products_cut_into_cartons_becomes_product_tops():
     assert list(plain.labels).count("box") == 2 and "product_top" not in plain.labels
 
 
+def test_carton_products_beside_a_layer_split_into_products_become_product_tops_too():
+    """Beyond the paper: the last two columns of an 8 x 3 layer of 60 mm carton products are
+    segmented apart from the other six, as one box-sized region. box_product_split looks for
+    product tops beside it among those the other splits made as well: the six-column region,
+    split by box_product_lattice, continues its lattice, so it becomes six product tops."""
+    params = dict(seam_min_span=0.8, seam_min_side_m=0.15, product_seam_split=True, box_product_lattice=True)
+    cap, truth, _ = _product_layer(8, 3, 0.06, "all")
+    two_columns = truth > 18  # truth ids run column by column
+    regions = Regions.from_labels(np.where(truth == 0, 2, np.where(two_columns, 3, 1)).astype(np.int32), cap)
+    off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
+    assert off.labels[list(off.regions.ids).index(3)] == "box"
+    on = AreaCircle(AreaCircle.Params(**params, box_product_split=True)).classify(cap, regions)
+    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    assert len(tops_found) == 24 and "box" not in on.labels
+    for t in range(19, 25):
+        assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
+
+
 def _border_fractions_per_region(cap, regions, ring_m, step_m, min_ring_px, noise_k):
     """Reference: each region's ring by its own elliptic dilation, its noise from np.median."""
     import cv2
