@@ -89,6 +89,8 @@ routes:
                                  # plane) each top centre takes the plane's depth along its ray
         drop_interlopers: true   # beyond the paper: a top the median cut leaves alone (film between the
                                  # products) is set aside and the layer linked again without it
+        layer_tilt_se_k: 3.0     # beyond the paper: a layer plane tilted against its tops' mean normal by more
+                                 # than 4 deg and 3 standard errors of it runs across two heights: no layer
     pose:
       plugin: plane_ransac
       params:

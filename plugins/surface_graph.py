@@ -110,13 +110,17 @@ def link_pairs(centres: np.ndarray, max_length_m: float) -> tuple[np.ndarray, np
 
 
 def plane_ransac(centres: np.ndarray, normals: np.ndarray, tolerance_m: float, max_tilt_deg: float,
-                 iterations: int, rng: np.random.Generator) -> tuple[np.ndarray, float, np.ndarray]:
+                 iterations: int, rng: np.random.Generator, tilt_se_k: float = 0.0,
+                 min_tilt_deg: float = 0.0) -> tuple[np.ndarray, float, np.ndarray]:
     """Best plane through node centres by inlier count.
 
     Hypotheses: ``iterations`` random non-collinear triples, plus one plane per node through
     its centre with its own normal. A hypothesis is valid only when its normal is within
     ``max_tilt_deg`` of the mean normal of its inliers (sign ignored; nodes with NaN normals
-    do not vote). Ties on the count go to the smaller summed residual, then the plane nearer
+    do not vote) and, with ``tilt_se_k`` > 0, within ``min_tilt_deg`` or ``tilt_se_k`` standard
+    errors of that mean direction (the inliers' angular spread over the square root of their
+    number): a plane running across tops at two heights is tilted against all of them. Ties on
+    the count go to the smaller summed residual, then the plane nearer
     the camera. The winner is refined by least squares on its inliers when they span a plane.
 
     Parameters
@@ -160,6 +164,13 @@ def plane_ransac(centres: np.ndarray, normals: np.ndarray, tolerance_m: float, m
     with np.errstate(invalid="ignore", divide="ignore"):
         cos = np.abs(np.einsum("hk,hk->h", hn, mean_n)) / mlen
     tilt_ok = (mlen == 0) | (cos >= np.cos(np.radians(max_tilt_deg)))
+    if tilt_se_k > 0:
+        voters = (inl & finite[None, :]).sum(axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            resultant = np.clip(mlen / np.maximum(voters, 1), 1e-12, 1.0)  # mean resultant length
+            se = np.sqrt(-2.0 * np.log(resultant)) / np.sqrt(np.maximum(voters, 1))  # radians
+            tilt = np.arccos(np.clip(cos, -1.0, 1.0))
+        tilt_ok &= (mlen == 0) | (tilt <= np.maximum(np.radians(min_tilt_deg), tilt_se_k * se))
     count = np.where(tilt_ok, inl.sum(axis=1), -1)
     cost = np.where(inl, resid, 0.0).sum(axis=1)
     # nearer the camera: smaller mean depth of the inliers along the view axis
@@ -309,6 +320,13 @@ class SurfaceGraphGrouper(Stage):
         """Tops farther than this from their layer's plane are set aside as film noise."""
         max_layer_tilt_deg: float = Field(default=20.0, gt=0.0, le=90.0)
         """A layer plane must agree with its tops' own mean normal within this angle."""
+        layer_tilt_se_k: float = Field(default=0.0, ge=0.0, le=100.0)
+        """Beyond the paper, 0 = off: ... and within ``layer_tilt_min_deg`` or this many standard
+        errors of that mean normal (its tops' angular spread over the square root of their number),
+        so a plane laid across two item types at different heights, tilted against all their tops,
+        is no layer; a noisy sensor's spread widens the bound."""
+        layer_tilt_min_deg: float = Field(default=4.0, ge=0.0, le=90.0)
+        """``layer_tilt_se_k``: the bound is never below this angle."""
         min_layer_products: int = Field(default=4, ge=1)
         """Tops needed for a second plane (another level) inside one linked component."""
         ransac_iterations: int = Field(default=100, ge=0, le=100000)
@@ -545,7 +563,8 @@ class SurfaceGraphGrouper(Stage):
                 dropped.append(nodes)
                 continue
             normal, _, mask = plane_ransac(centres[nodes], normals[nodes], p.plane_tolerance_m,
-                                           p.max_layer_tilt_deg, p.ransac_iterations, rng)
+                                           p.max_layer_tilt_deg, p.ransac_iterations, rng,
+                                           p.layer_tilt_se_k, p.layer_tilt_min_deg)
             if not first and mask.sum() < p.min_layer_products:
                 dropped.append(nodes)
                 continue

@@ -377,3 +377,34 @@ def test_pieces_between_cans_are_dropped_and_caps_beside_cans_kept(min_area_rel)
         assert sizes == [6, 12]
         film_ids = set(int(r) for r in regions.ids[regions.area_m2 < 6e-4])
         assert len(film_ids) == 6 and film_ids <= set(int(r) for r in out.debug["nodes_dropped"])
+
+
+def _two_heights() -> tuple[np.ndarray, np.ndarray]:
+    """Twelve tops (6 x 2, 70 mm apart) and, 13 cm beyond them, twelve more 3 cm lower: two item
+    types side by side. Normals point at the camera with 0.6 deg of noise."""
+    xs = np.arange(6) * 0.07
+    upper = [(x, y, 2.84) for x in xs for y in (0.0, 0.07)]
+    lower = [(x, y, 2.87) for x in xs for y in (0.20, 0.26)]
+    centres = np.array(upper + lower, dtype=np.float64)
+    rng = np.random.default_rng(1)
+    normals = np.tile([0.0, 0.0, -1.0], (len(centres), 1)) + rng.normal(0.0, 0.01, (len(centres), 3))
+    return centres, normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def test_a_plane_tilted_across_two_heights_is_no_layer():
+    """Beyond the paper: a plane tilted by 8 deg passes within 15 mm of both item types and wins
+    on inlier count; with layer_tilt_se_k it is tilted against its tops' own normals by far more
+    than their spread allows, and the layer is the upper type alone, level."""
+    centres, normals = _two_heights()
+    normal, _, mask = plane_ransac(centres, normals, 0.015, 20.0, 100, np.random.default_rng(0))
+    assert mask.all() and np.degrees(np.arccos(abs(normal[2]))) > 7.0
+    normal, _, mask = plane_ransac(centres, normals, 0.015, 20.0, 100, np.random.default_rng(0),
+                                   tilt_se_k=3.0, min_tilt_deg=4.0)
+    assert mask[:12].all() and not mask[12:].any()
+    assert np.degrees(np.arccos(abs(normal[2]))) < 0.5
+    # tops whose own normals scatter (a noisy sensor) widen the bound: the tilted plane stays
+    noisy = normals + np.random.default_rng(2).normal(0.0, 0.3, normals.shape)
+    noisy /= np.linalg.norm(noisy, axis=1, keepdims=True)
+    _, _, mask = plane_ransac(centres, noisy, 0.015, 20.0, 100, np.random.default_rng(0),
+                              tilt_se_k=3.0, min_tilt_deg=4.0)
+    assert mask.all()
