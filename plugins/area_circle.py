@@ -397,12 +397,6 @@ class AreaCircle(Stage):
             higher = np.append(higher, np.full(k_parts, higher[i]))
             known.add(capture, regions.labels.shape[1], pix, part, [lab == PRODUCT_TOP for lab in part_labels])
 
-        def all_rectangles(i: int, pix: np.ndarray, part: np.ndarray) -> bool:
-            z = float(regions.centroid[i, 2])
-            side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
-            return all(pixels_are_rectangle(regions.labels.shape, pix[part == k], side_px, p.rect_max_aspect,
-                                            p.rect_min_fill) for k in range(1, int(part.max()) + 1))
-
         for i, rule, part_label in splits:
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
             part_labels: list[str] | None = None  # per part, when the parts differ
@@ -414,7 +408,7 @@ class AreaCircle(Stage):
                 if part_label == BOX and p.box_product_split:
                     beside_later.append(i)
                 continue
-            if part_label == PRODUCT_TOP and not all_rectangles(i, *parts):
+            if part_label == PRODUCT_TOP and not all(part_rectangles(regions, i, *parts, f, p)):
                 continue
             write(i, *parts, part_labels if part_labels is not None else [part_label] * int(parts[1].max()))
         for i in beside_later:  # a pack's carton products segmented as one box, its mates found beside it?
@@ -423,7 +417,7 @@ class AreaCircle(Stage):
                 continue
             parts = split_at_seams(capture, regions, int(regions.ids[i]), product_rule, f)
             if parts is not None and products_beside(capture, regions, i, *parts, known, beside) and \
-                    all_rectangles(i, *parts):  # (parts that are no rectangles leave it a box)
+                    all(part_rectangles(regions, i, *parts, f, p)):  # (no rectangles: it stays a box)
                 write(i, *parts, [PRODUCT_TOP] * int(parts[1].max()))
         for i, discs in disc_regions:
             pix = regions.pixels(int(regions.ids[i]))
@@ -798,15 +792,25 @@ def product_lattice(capture: Capture, regions: Regions, i: int, cartons: tuple[n
         return None
     count = np.bincount(part, minlength=k + 1)[1:]
     area_per_px = float(regions.area_m2[i]) / max(int(regions.pixel_count[i]), 1)
-    side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
-    order = np.argsort(part, kind="stable")
-    ends = np.cumsum(np.bincount(part, minlength=k + 1))
-    ok = [bool(count[j - 1] * area_per_px < p.box_min_area_m2) and pixels_are_rectangle(
-        regions.labels.shape, pix[order[ends[j - 1]:ends[j]]], side_px, p.rect_max_aspect, p.rect_min_fill)
-        for j in range(1, k + 1)]
+    ok = [bool(small) and rect for small, rect in
+          zip(count * area_per_px < p.box_min_area_m2, part_rectangles(regions, i, pix, part, f, p), strict=True)]
     if sum(ok) < _LATTICE_MIN_SHARE * k:
         return None
     return pix, part, [PRODUCT_TOP if good else NOISE for good in ok]
+
+
+def part_rectangles(regions: Regions, i: int, pix: np.ndarray, part: np.ndarray, f: float,
+                    p: AreaCircle.Params) -> list[bool]:
+    """Per part 1..k of a split of region ``i`` (``pix`` its flat pixel indices, ``part`` 1..k per
+    pixel, 0 on a seam): whether it is a rectangular product top at the region's depth (sides
+    within ``rect_min_side_m``..``rect_max_side_m``, :func:`pixels_are_rectangle`)."""
+    z = float(regions.centroid[i, 2])
+    side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
+    k = int(part.max())
+    order = np.argsort(part, kind="stable")  # each part's pixels, in their original order
+    ends = np.cumsum(np.bincount(part, minlength=k + 1))
+    return [pixels_are_rectangle(regions.labels.shape, pix[order[ends[j - 1]:ends[j]]], side_px, p.rect_max_aspect,
+                                 p.rect_min_fill) for j in range(1, k + 1)]
 
 
 def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:

@@ -230,8 +230,6 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
         seam = np.bincount(bins[:, seam_px].ravel(), minlength=len(turns) * width).reshape(len(turns), width)
         frac = seam / np.maximum(count, 1)
         frac[count < 0.5 * count.max(axis=1, keepdims=True)] = 0.0
-        if not (frac >= rule.min_span).any():
-            continue  # no band anywhere has the evidence of a seam: no split along this axis
         found = {k: _equal_cuts_all(frac, size, k, extent, -t0, rule.min_span) for k in range(2, k_max + 1)}
         # a lone seam at the middle of the longer side may be one carton's flap seam (see flap_seams)
         flaps = (_equal_cuts_all(frac, size, 4, extent, -t0, rule.min_span)[0]

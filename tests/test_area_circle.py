@@ -295,6 +295,11 @@ def _inner_seams(truth: np.ndarray) -> np.ndarray:
         (cv2.erode((truth > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
 
 
+def _product_top_ids(cls) -> list[int]:
+    """Ids of the regions a classification labels product tops."""
+    return [int(r) for r, lab in zip(cls.regions.ids, cls.labels, strict=True) if lab == "product_top"]
+
+
 def _best_iou(labels: np.ndarray, region_ids: list[int], truth: np.ndarray) -> float:
     """Highest IoU of any of ``region_ids`` with the truth mask."""
     return max(float(((labels == r) & truth).sum() / ((labels == r) | truth).sum()) for r in region_ids)
@@ -314,7 +319,7 @@ def test_pressed_carton_products_in_one_region_are_split_into_product_tops():
     off = AreaCircle(AreaCircle.Params(seam_min_span=0.8)).classify(cap, regions)
     assert list(off.labels).count("product_top") == 0
     on = AreaCircle(AreaCircle.Params(seam_min_span=0.8, product_seam_split=True)).classify(cap, regions)
-    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    tops_found = _product_top_ids(on)
     assert len(tops_found) == 6
     for t in range(1, 7):
         assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
@@ -336,7 +341,7 @@ def test_two_carton_products_passing_as_one_rectangle_are_split():
     off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
     assert list(off.labels).count("product_top") == 1  # one rectangle: left alone
     on = AreaCircle(AreaCircle.Params(**params, product_seam_split_rect=True)).classify(cap, regions)
-    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    tops_found = _product_top_ids(on)
     assert len(tops_found) == 2
     for t in (1, 2):
         assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.85
@@ -375,7 +380,7 @@ def test_carton_products_segmented_as_one_box_beside_their_pack_mates_become_pro
     off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
     assert off.labels[list(off.regions.ids).index(1)] == "box"
     on = AreaCircle(AreaCircle.Params(**params, box_product_split=True)).classify(cap, regions)
-    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    tops_found = _product_top_ids(on)
     assert len(tops_found) == 12 and "box" not in on.labels
     for t in range(1, 7):
         assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
@@ -417,7 +422,7 @@ def test_a_layer_of_carton_products_cut_into_cartons_becomes_product_tops():
     off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
     assert list(off.labels).count("box") == 2 and "product_top" not in off.labels
     on = AreaCircle(AreaCircle.Params(**params, box_product_lattice=True)).classify(cap, regions)
-    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    tops_found = _product_top_ids(on)
     assert len(tops_found) == 18 and "box" not in on.labels
     for t in range(1, 19):
         assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
@@ -438,7 +443,7 @@ def test_carton_products_beside_a_layer_split_into_products_become_product_tops_
     off = AreaCircle(AreaCircle.Params(**params)).classify(cap, regions)
     assert off.labels[list(off.regions.ids).index(3)] == "box"
     on = AreaCircle(AreaCircle.Params(**params, box_product_split=True)).classify(cap, regions)
-    tops_found = [int(r) for r, lab in zip(on.regions.ids, on.labels, strict=True) if lab == "product_top"]
+    tops_found = _product_top_ids(on)
     assert len(tops_found) == 24 and "box" not in on.labels
     for t in range(19, 25):
         assert _best_iou(on.regions.labels, tops_found, truth == t) > 0.8
