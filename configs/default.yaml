@@ -91,6 +91,8 @@ routes:
                                  # products) is set aside and the layer linked again without it
         layer_tilt_se_k: 3.0     # beyond the paper: a layer plane tilted against its tops' mean normal by more
                                  # than 4 deg and 3 standard errors of it runs across two heights: no layer
+        layer_normal: scene_up   # beyond the paper: ... judged against the scene's up (the floor's normal) for
+                                 # every top, not the tops' own normals, which film and core walls scatter
     pose:
       plugin: plane_ransac
       params:

@@ -175,3 +175,25 @@ def tilt_factor(normal: np.ndarray, centroid: np.ndarray, min_cos: float = 0.25)
     cos = np.abs(np.einsum("nc,nc->n", normal, ray))
     cos = np.where(np.isfinite(cos), np.clip(cos, min_cos, 1.0), 1.0)
     return 1.0 / cos
+
+
+def scene_up(normals: np.ndarray, areas_m2: np.ndarray, max_tilt_deg: float) -> np.ndarray:
+    """(3,) unit "up" (towards the camera, normal to the floor): the area-weighted mean normal
+    of the surfaces within ``max_tilt_deg`` of the view axis, or -z when there are none.
+
+    Parameters
+    ----------
+    normals : (N, 3) unit surface normals towards the camera (NaN allowed: not counted).
+    areas_m2 : (N,) surface areas, square metres (the weights).
+    max_tilt_deg : a surface more tilted than this against -z does not vote.
+    """
+    if not len(normals):
+        return np.array([0.0, 0.0, -1.0])
+    nrm = np.nan_to_num(np.asarray(normals, dtype=np.float64).reshape(-1, 3))
+    area = np.nan_to_num(np.asarray(areas_m2, dtype=np.float64).reshape(-1))
+    flat = nrm[:, 2] <= -np.cos(np.radians(max_tilt_deg))
+    up = (nrm[flat] * area[flat, None]).sum(axis=0)
+    length = float(np.linalg.norm(up))
+    if not flat.any() or length == 0.0:
+        return np.array([0.0, 0.0, -1.0])
+    return up / length

@@ -48,7 +48,7 @@ import cv2
 import numpy as np
 from pydantic import Field, model_validator
 
-from framework.geometry import masked_box_filter
+from framework.geometry import masked_box_filter, scene_up
 from framework.hookspecs import hookimpl
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Camera, Capture, Classification, Regions
@@ -814,16 +814,8 @@ def part_rectangles(regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
 
 
 def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:
-    """(3,) unit "up" (towards the camera, normal to the floor): the area-weighted mean normal
-    of the roughly horizontal regions, or -z when there are none."""
-    if not len(regions):
-        return np.array([0.0, 0.0, -1.0])
-    nrm = np.nan_to_num(regions.normal)
-    flat = nrm[:, 2] <= -np.cos(np.radians(max_tilt_deg))
-    if not flat.any():
-        return np.array([0.0, 0.0, -1.0])
-    up = (nrm[flat] * regions.area_m2[flat, None]).sum(axis=0)
-    return up / np.linalg.norm(up)
+    """(3,) unit "up" of the scene (:func:`framework.geometry.scene_up`) from the regions."""
+    return scene_up(regions.normal, regions.area_m2, max_tilt_deg)
 
 
 def ground_height(heights: np.ndarray, area: np.ndarray, horizontal: np.ndarray, lower: np.ndarray,

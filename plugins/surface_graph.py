@@ -68,6 +68,7 @@ import networkx as nx
 import numpy as np
 from pydantic import Field
 
+from framework.geometry import scene_up
 from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
 from framework.stages import GROUPER, Stage, StageParams
@@ -327,6 +328,14 @@ class SurfaceGraphGrouper(Stage):
         is no layer; a noisy sensor's spread widens the bound."""
         layer_tilt_min_deg: float = Field(default=4.0, ge=0.0, le=90.0)
         """``layer_tilt_se_k``: the bound is never below this angle."""
+        layer_normal: Literal["tops", "scene_up"] = "tops"
+        """What a layer plane is judged against: ``tops`` (the paper) each top's own region normal;
+        beyond the paper, ``scene_up`` the scene's up direction (the area-weighted normal of all
+        level regions, :func:`framework.geometry.scene_up`) for every top, so a layer must lie
+        level with the floor (within ``layer_tilt_min_deg`` when ``layer_tilt_se_k`` > 0) however
+        much film and core walls scatter the tops' own normals."""
+        up_max_tilt_deg: float = Field(default=20.0, gt=0.0, le=90.0)
+        """``scene_up``: regions within this angle of the view axis vote for the up direction."""
         min_layer_products: int = Field(default=4, ge=1)
         """Tops needed for a second plane (another level) inside one linked component."""
         ransac_iterations: int = Field(default=100, ge=0, le=100000)
@@ -418,6 +427,9 @@ class SurfaceGraphGrouper(Stage):
         pos = np.array([regions.index_of[int(r)] for r in ids], dtype=np.int64)
         centres = regions.centroid[pos].astype(np.float64).reshape(-1, 3)
         normals = regions.normal[pos].astype(np.float64).reshape(-1, 3)
+        if p.layer_normal == "scene_up":
+            normals = np.broadcast_to(scene_up(regions.normal, regions.area_m2, p.up_max_tilt_deg),
+                                      normals.shape).copy()
         # footprint from the pixel count (region normals of small tops are unreliable at their
         # rims, which inflates regions.area_m2); the layer's tilt is applied in _make_group
         cam = capture.camera

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import scene_builder as sb
 
+from framework.geometry import scene_up
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.types import Regions
 from plugins.surface_graph import SurfaceGraphGrouper, link_pairs, near_neighbour_mask, plane_ransac
@@ -408,3 +409,38 @@ def test_a_plane_tilted_across_two_heights_is_no_layer():
     _, _, mask = plane_ransac(centres, noisy, 0.015, 20.0, 100, np.random.default_rng(0),
                               tilt_se_k=3.0, min_tilt_deg=4.0)
     assert mask.all()
+
+
+def test_layers_judged_against_the_scene_up_ignore_scattered_top_normals():
+    """Beyond the paper: with ``layer_normal: scene_up`` a layer plane is judged against the
+    floor's normal, not against tops whose own normals scatter (film, core walls): two packs 3 cm
+    apart in height are two level layers, where their scattered normals let a plane tilted across
+    both heights stand."""
+    upper = sb.pack(0.0, -0.035, 2, 6, 0.07, 0.015, 0.33)
+    lower = sb.pack(0.0, 0.165, 2, 6, 0.07, 0.015, 0.30)  # 13 cm beyond: linked
+    scene = sb.Scene(discs=upper + lower)
+    cap = sb.render(scene, CAM)
+    regions = Regions.from_labels(sb.label_image(scene, CAM), cap)
+    noisy = regions.normal + np.random.default_rng(2).normal(0.0, 0.3, regions.normal.shape)
+    regions.normal[:] = noisy / np.linalg.norm(noisy, axis=1, keepdims=True)
+    ids = tuple(int(r) for r in regions.ids)
+
+    def tilts(**params):
+        grouper = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(layer_tilt_se_k=3.0, **params), seed=0)
+        out = grouper.group(cap, regions, ids)
+        assert sorted(len(g.region_ids) for g in out.groups) == [12, 12]
+        return [np.degrees(np.arccos(abs(g.info["plane_normal"][2]))) for g in out.groups]
+
+    assert min(tilts(layer_normal="tops")) > 5.0  # one plane tilted across both packs
+    assert max(tilts(layer_normal="scene_up")) < 1.0
+
+
+def test_scene_up_is_the_area_weighted_normal_of_level_surfaces():
+    tilted = np.array([0.0, np.sin(np.radians(5.0)), -np.cos(np.radians(5.0))])
+    normals = np.array([tilted, [0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [np.nan] * 3])
+    up = scene_up(normals, np.array([3.0, 1.0, 100.0, 5.0]), 20.0)
+    expected = 3.0 * tilted + np.array([0.0, 0.0, -1.0])
+    np.testing.assert_allclose(up, expected / np.linalg.norm(expected), atol=1e-9)
+    # nothing level: the view axis
+    np.testing.assert_allclose(scene_up(normals[2:3], np.ones(1), 20.0), [0.0, 0.0, -1.0])
+    np.testing.assert_allclose(scene_up(np.zeros((0, 3)), np.zeros(0), 20.0), [0.0, 0.0, -1.0])
