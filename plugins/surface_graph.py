@@ -73,6 +73,7 @@ from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
+from plugins.film_valleys import film_valley_split
 from plugins.pack_rows import plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
@@ -328,6 +329,22 @@ class SurfaceGraphGrouper(Stage):
         is no layer; a noisy sensor's spread widens the bound."""
         layer_tilt_min_deg: float = Field(default=4.0, ge=0.0, le=90.0)
         """``layer_tilt_se_k``: the bound is never below this angle."""
+        film_valley_split: bool = False
+        """Beyond the paper: cut a pack along a lattice line where the film seen between its products
+        lies lower than along the lines beside it (film wraps down into the joint of two packs
+        pressed together; :mod:`plugins.film_valleys`), ``lattice_min_side`` rows each side."""
+        film_valley_min_drop_m: float = Field(default=0.004, gt=0.0, le=0.1)
+        """``film_valley_split``: median depth of the valley below the mean of the lines beside it."""
+        film_valley_noise_k: float = Field(default=3.0, ge=0.0, le=100.0)
+        """``film_valley_split``: ... and at least this many times the tops' own depth noise about
+        their plane (robust sigma), so a noisy sensor's scatter is no valley."""
+        film_valley_min_part: int = Field(default=6, ge=1)
+        """``film_valley_split``: products each part needs (a valley in the middle of one small pack,
+        where its film sags, cuts nothing)."""
+        film_max_depth_m: float = Field(default=0.08, gt=0.0, le=1.0)
+        """``film_valley_split``: points more than this below the tops are no film (the floor)."""
+        film_min_depth_m: float = Field(default=0.003, ge=0.0, le=0.1)
+        """``film_valley_split``: points less than this below the tops are product tops, not film."""
         layer_normal: Literal["tops", "scene_up"] = "tops"
         """What a layer plane is judged against: ``tops`` (the paper) each top's own region normal;
         beyond the paper, ``scene_up`` the scene's up direction (the area-weighted normal of all
@@ -496,6 +513,8 @@ class SurfaceGraphGrouper(Stage):
                 nodes = nodes[nodes != hub]
                 lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
                 splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px)
+            if p.film_valley_split:
+                splits = self.split_film_valleys(splits, centres, lp, plane_n, capture, regions, ids, focal_px)
             nan = float("nan")
             splits += [PackSplit(np.array([k]), np.zeros(0, dtype=np.int64), nan, nan) for k in set_aside]
             layer_spacing = float(np.median(ll)) if len(ll) else float("nan")
@@ -655,6 +674,54 @@ class SurfaceGraphGrouper(Stage):
             parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], min_gap,
                                   p.row_gap_z, min_shift_m=p.row_shift_min_m, bridges=p.bridge_split,
                                   bridge_min_part=max(2, p.min_pack_products))
+            if parts.max() == 0:
+                out.append(split)
+                continue
+            e_part = parts[local[pairs[split.edges]]]
+            for k in range(int(parts.max()) + 1):
+                keep = (e_part[:, 0] == k) & (e_part[:, 1] == k)
+                out.append(PackSplit(split.nodes[parts == k], split.edges[keep], split.median_m, split.tolerance_m))
+        return out
+
+    def split_film_valleys(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
+                           plane_n: np.ndarray, capture: Capture, regions: Regions, ids: np.ndarray,
+                           focal_px: float) -> list[PackSplit]:
+        """Each pack cut along its film valleys (``film_valley_split``): the measured points of its
+        image box that lie on no product top and between ``film_min_depth_m`` and
+        ``film_max_depth_m`` below its tops are the film between its products."""
+        p = self.params
+        out: list[PackSplit] = []
+        top_ids = np.asarray(ids, dtype=np.int64)
+        for split in splits:
+            if split.edges.size < 3 or len(split.nodes) < 2 * p.film_valley_min_part:
+                out.append(split)
+                continue
+            c = centres[split.nodes]
+            pos = np.array([regions.index_of[int(r)] for r in top_ids[split.nodes]], dtype=np.int64)
+            box = regions.bbox[pos]
+            spacing_px = float(np.median(np.linalg.norm(centres[pairs[split.edges, 1]] - centres[pairs[split.edges, 0]],
+                                                        axis=1))) * focal_px / float(np.median(c[:, 2]))
+            pad = int(np.ceil(spacing_px))
+            h, w = regions.labels.shape
+            u0, v0 = max(0, int(box[:, 0].min()) - pad), max(0, int(box[:, 1].min()) - pad)
+            u1, v1 = min(w, int(box[:, 2].max()) + pad + 1), min(h, int(box[:, 3].max()) + pad + 1)
+            win = (slice(v0, v1), slice(u0, u1))
+            free = capture.valid[win] & ~np.isin(regions.labels[win], top_ids)
+            pts = capture.points[win][free].astype(np.float64)
+            level = float(np.median(c @ plane_n))
+            height = pts @ plane_n - level  # negative: below the tops
+            film = (height <= -p.film_min_depth_m) & (height >= -p.film_max_depth_m)
+            e1, e2 = plane_axes(plane_n)
+            origin = c.mean(axis=0)
+            basis = np.stack([e1, e2], axis=1)
+            local = np.full(len(centres), -1, dtype=np.int64)
+            local[split.nodes] = np.arange(len(split.nodes))
+            along = regions.centroid[pos].astype(np.float64) @ plane_n  # as measured (centres_on_plane moves them)
+            noise = 1.4826 * float(np.median(np.abs(along - np.median(along))))  # the tops' depth noise
+            min_drop = max(p.film_valley_min_drop_m, p.film_valley_noise_k * noise)
+            parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts[film] - origin) @ basis,
+                                      height[film], min_drop, p.lattice_min_side,
+                                      p.film_valley_min_part)
             if parts.max() == 0:
                 out.append(split)
                 continue

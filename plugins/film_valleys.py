@@ -1,0 +1,148 @@
+"""Film-valley split of a pack (beyond the seed paper): packs pressed together with no gap.
+
+Shrink film is taut over a pack's products and wraps down over its edges. Between the products
+of one pack the sensor sees it (where it returns light at all) at one level below the product
+tops; where two packs touch, each film rounds down into the joint, so the film seen in the gaps
+along that lattice line lies lower than along the lines on either side of it. Packs pressed
+together exactly aligned give the surface graph nothing to cut at (equal spacing, no gap, no
+shift: the paper's known failure), but this valley runs along the whole joint.
+
+The rule works on one pack's lattice and the measured points between its products (not on any
+product top, below the tops' plane): along each lattice axis, for every line between two rows
+with at least ``min_side_rows`` rows on each side, the median height of the gap points in a
+narrow band around the line is compared, bin by bin along the line (one bin per product), with
+the lines one row to either side. The line is a joint when, in the median over its bins, it
+lies at least ``min_drop_m`` below the mean of its two neighbours, and below it in at least 70%
+of the bins. The deepest joint is cut; the parts are tested again.
+Where the film returns nothing, nothing is cut.
+
+Units: metres; inputs are in the pack plane (2D coordinates) plus heights along its normal.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from plugins.pack_rows import lattice_angle, rows_along
+
+_BAND_REL = 0.125
+"""Half-width of a line's band, x the row spacing: the film dips most right at the joint."""
+_MIN_BIN_SAMPLES = 8
+"""Gap points a bin needs for its median."""
+_MIN_BINS = 2
+"""Bins with a median on the line and both neighbours that a joint needs."""
+_MIN_CONSISTENT = 0.7
+"""Fraction of those bins where the line lies below its neighbours' mean."""
+
+
+def line_medians(ft: np.ndarray, fw: np.ndarray, fh: np.ndarray, lines: np.ndarray, band: float,
+                 w0: float, bin_w: float, n_bins: int) -> np.ndarray:
+    """(L, B) median gap height per line and bin (NaN with fewer than ``_MIN_BIN_SAMPLES`` points).
+
+    ``ft`` / ``fw``: gap points' coordinates across / along the lines; ``fh``: their heights;
+    ``lines``: (L,) line positions on the ``ft`` axis; bins of width ``bin_w`` from ``w0``."""
+    out = np.full((len(lines), n_bins), np.nan)
+    j = np.floor((fw - w0) / bin_w).astype(np.int64)
+    ok = (j >= 0) & (j < n_bins)
+    for k, pos in enumerate(lines):
+        sel = ok & (np.abs(ft - pos) <= band)
+        if sel.sum() < _MIN_BIN_SAMPLES:
+            continue
+        jj, hh = j[sel], fh[sel]
+        order = np.lexsort((hh, jj))
+        jj, hh = jj[order], hh[order]
+        starts = np.searchsorted(jj, np.arange(n_bins), side="left")
+        ends = np.searchsorted(jj, np.arange(n_bins), side="right")
+        counts = ends - starts
+        for b in np.nonzero(counts >= _MIN_BIN_SAMPLES)[0]:
+            out[k, b] = float(np.median(hh[starts[b]:ends[b]]))
+    return out
+
+
+def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray,
+                    min_drop_m: float, min_side_rows: int = 2, min_part: int = 2) -> np.ndarray | None:
+    """Bool side per node of the deepest film-valley cut of one pack, or None.
+
+    Parameters
+    ----------
+    xy : (K, 2) product-top centres in the pack plane, metres.
+    pairs : (E, 2) local node indices of the pack's edges (they give the lattice axes).
+    gap_xy : (M, 2) gap points (between products) in the same plane coordinates.
+    gap_h : (M,) their heights along the plane normal (negative: below the tops), metres.
+    min_drop_m : required median depth of the valley below the lower neighbouring line.
+    min_side_rows : rows each part needs along the cut axis.
+    min_part : nodes each part needs.
+    """
+    if len(pairs) < 3 or len(xy) < 2 * min_part or len(gap_h) < _MIN_BIN_SAMPLES:
+        return None
+    vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
+    lengths = np.linalg.norm(vec, axis=1)
+    theta = lattice_angle(vec)
+    best: tuple[float, np.ndarray] | None = None
+    for th in (theta, theta + np.pi / 2):
+        u = np.array([np.cos(th), np.sin(th)])
+        w_axis = np.array([-u[1], u[0]])
+        cos = np.abs(vec @ u) / np.maximum(lengths, 1e-12)
+        along, across = cos >= np.cos(np.radians(20.0)), cos <= np.sin(np.radians(20.0))
+        if along.sum() < 2 or across.sum() < 1:
+            continue
+        s_t, s_w = float(np.median(lengths[along])), float(np.median(lengths[across]))
+        t, w = xy @ u, xy @ w_axis
+        rows = rows_along(t, s_t)
+        n_rows = int(rows.max()) + 1
+        if n_rows < 2 * min_side_rows:
+            continue
+        row_pos = np.array([t[rows == r].mean() for r in range(n_rows)])
+        lines = 0.5 * (row_pos[:-1] + row_pos[1:])
+        w0 = float(w.min()) - 0.5 * s_w
+        n_bins = int(np.ceil((float(w.max()) + 0.5 * s_w - w0) / s_w))
+        med = line_medians(gap_xy @ u, gap_xy @ w_axis, gap_h, lines, _BAND_REL * s_t, w0, s_w, n_bins)
+        for k in range(min_side_rows - 1, n_rows - min_side_rows):
+            # line k lies between rows k and k + 1; its neighbours are lines k - 1 and k + 1
+            if k - 1 < 0 or k + 1 >= len(lines):
+                continue
+            drop = 0.5 * (med[k - 1] + med[k + 1]) - med[k]  # below its neighbours' mean (NaN: no data)
+            valid = np.isfinite(drop)
+            if valid.sum() < _MIN_BINS:
+                continue
+            d = drop[valid]
+            depth = float(np.median(d))
+            side = rows > k
+            if depth < min_drop_m or float((d > 0).mean()) < _MIN_CONSISTENT \
+                    or min(side.sum(), (~side).sum()) < min_part:
+                continue
+            if best is None or depth > best[0]:
+                best = (depth, side)
+    return None if best is None else best[1]
+
+
+def film_valley_split(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray,
+                      min_drop_m: float, min_side_rows: int = 2, min_part: int = 2) -> np.ndarray:
+    """(K,) int64 part label per node after cutting a pack at every film valley, recursively
+    (all 0 when nothing is cut); arguments as :func:`best_valley_cut`, except that ``gap_xy`` may
+    hold any points below the tops: those within half the median edge length of a product centre
+    (on a product) are left out here. A part's lines lie between its own rows only."""
+    labels = np.zeros(len(xy), dtype=np.int64)
+    if len(pairs) < 3 or len(gap_h) < _MIN_BIN_SAMPLES:
+        return labels
+    half = 0.5 * float(np.median(np.linalg.norm(xy[pairs[:, 1]] - xy[pairs[:, 0]], axis=1)))
+    near = np.zeros(len(gap_h), dtype=bool)
+    for c in xy:  # K products, vectorised over the points
+        near |= ((gap_xy - c) ** 2).sum(axis=1) <= half * half
+    gap_xy, gap_h = gap_xy[~near], gap_h[~near]
+    todo = [np.arange(len(xy))]
+    next_label = 1
+    while todo:
+        nodes = todo.pop()
+        local = np.full(len(xy), -1, dtype=np.int64)
+        local[nodes] = np.arange(len(nodes))
+        inside = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0) if len(pairs) else np.zeros(0, bool)
+        side = best_valley_cut(xy[nodes], local[pairs[inside]], gap_xy, gap_h, min_drop_m, min_side_rows,
+                               min_part)
+        if side is None:
+            continue
+        labels[nodes[side]] = next_label
+        next_label += 1
+        todo.extend([nodes[side], nodes[~side]])
+    _, labels = np.unique(labels, return_inverse=True)
+    return labels.astype(np.int64)

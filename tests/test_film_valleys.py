@@ -1,0 +1,96 @@
+"""Film-valley split: packs pressed together exactly aligned, told apart by the film in their joint."""
+
+from __future__ import annotations
+
+import numpy as np
+import scene_builder as sb
+
+from framework.types import Regions
+from plugins.film_valleys import best_valley_cut, film_valley_split
+from plugins.surface_graph import SurfaceGraphGrouper
+
+CAN_S, TOP_H = 0.066, 0.30
+CAM = sb.camera(640, 512, fx=1000.0)  # 2.7 mm pixels at the tops
+
+
+def lattice(rows: int, cols: int, s: float = CAN_S) -> tuple[np.ndarray, np.ndarray]:
+    """Centres (rows x cols, x along cols) and their 4-neighbour edges."""
+    xy = np.array([((j - (cols - 1) / 2) * s, (i - (rows - 1) / 2) * s) for i in range(rows) for j in range(cols)])
+    idx = np.arange(rows * cols).reshape(rows, cols)
+    pairs = np.concatenate([np.stack([idx[:, :-1].ravel(), idx[:, 1:].ravel()], 1),
+                            np.stack([idx[:-1].ravel(), idx[1:].ravel()], 1)])
+    return xy, pairs
+
+
+def gap_points(xy: np.ndarray, s: float, level: float, joint_x: float | None, dip: float, noise: float,
+               seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Film points on a 1 mm grid between the products (beyond s/2 of every centre), ``dip`` lower
+    within 6 mm of the line x = ``joint_x``, with Gaussian depth noise."""
+    g = np.arange(-0.2, 0.2, 0.001)
+    gx, gy = np.meshgrid(g, g)
+    pts = np.stack([gx.ravel(), gy.ravel()], 1)
+    lo, hi = xy.min(axis=0) - s / 2, xy.max(axis=0) + s / 2
+    inside = ((pts >= lo) & (pts <= hi)).all(axis=1)
+    far = np.min(((pts[:, None, :] - xy[None]) ** 2).sum(-1), axis=1) > (s / 2) ** 2
+    pts = pts[inside & far]
+    h = np.full(len(pts), level)
+    if joint_x is not None:
+        h[np.abs(pts[:, 0] - joint_x) < 0.006] -= dip
+    return pts, h + np.random.default_rng(seed).normal(0.0, noise, len(h))
+
+
+def test_a_valley_along_the_joint_cuts_two_packs_apart():
+    xy, pairs = lattice(4, 4)  # two 4 x 2 packs side by side along x, joint at x = 0
+    pts, h = gap_points(xy, CAN_S, -0.015, 0.0, 0.010, 0.0005)
+    side = best_valley_cut(xy, pairs, pts, h, 0.004)
+    assert side is not None
+    assert set(np.nonzero(side)[0]) in ({i for i in range(16) if xy[i, 0] > 0}, {i for i in range(16) if xy[i, 0] < 0})
+    labels = film_valley_split(xy, pairs, pts, h, 0.004, min_part=6)
+    assert sorted(np.bincount(labels).tolist()) == [8, 8]
+    assert len(set(labels[xy[:, 0] < 0])) == 1 and len(set(labels[xy[:, 0] > 0])) == 1
+
+
+def test_level_film_a_shallow_valley_or_small_parts_cut_nothing():
+    xy, pairs = lattice(4, 4)
+    flat, hf = gap_points(xy, CAN_S, -0.015, None, 0.0, 0.0005)
+    assert best_valley_cut(xy, pairs, flat, hf, 0.004) is None  # one pack: its film is level
+    pts, h = gap_points(xy, CAN_S, -0.015, 0.0, 0.002, 0.0005)
+    assert best_valley_cut(xy, pairs, pts, h, 0.004) is None  # 2 mm: within what sag does
+    pts, h = gap_points(xy, CAN_S, -0.015, 0.0, 0.010, 0.0005)
+    assert best_valley_cut(xy, pairs, pts, h, 0.004, min_part=9) is None  # parts of 8 < 9
+    assert best_valley_cut(xy, pairs, pts[:5], h[:5], 0.004) is None  # no film seen: nothing cut
+    # a valley at the outermost line has no row beyond it: a single row is never cut off
+    xy3, pairs3 = lattice(4, 3)
+    p3, h3 = gap_points(xy3, CAN_S, -0.015, CAN_S, 0.010, 0.0005)
+    assert best_valley_cut(xy3, pairs3, p3, h3, 0.004) is None
+
+
+def _two_touching_packs(joint_groove_m: float) -> tuple:
+    """Two 4 x 4 can packs pressed together exactly aligned (lids r 30 mm at 66 mm), each under
+    a film sheet 15 mm below the lids whose edges round down by ``joint_groove_m``."""
+    half = 2 * CAN_S
+    discs = sb.pack(-half, 0.0, 4, 4, CAN_S, 0.03, TOP_H) + sb.pack(half, 0.0, 4, 4, CAN_S, 0.03, TOP_H)
+    films = [sb.BoxTop(x, 0.0, 4 * CAN_S, 4 * CAN_S, TOP_H - 0.015, edge_radius_m=joint_groove_m)
+             for x in (-half, half)]
+    scene = sb.Scene(boxes=films, discs=discs)
+    cap = sb.render(scene, CAM)
+    labels = sb.label_image(scene, CAM)
+    labels[labels <= len(films)] = 0  # the film is no region: only the lids are product tops
+    regions = Regions.from_labels(labels, cap)
+    return cap, regions, tuple(int(r) for r in regions.ids)
+
+
+def test_grouper_cuts_packs_pressed_together_at_their_film_joint():
+    cap, regions, ids = _two_touching_packs(0.02)
+    merged = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(), seed=0).group(cap, regions, ids)
+    assert [len(g.region_ids) for g in merged.groups] == [32]  # the paper's failure
+    out = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(film_valley_split=True), seed=0).group(cap, regions, ids)
+    assert sorted(len(g.region_ids) for g in out.groups) == [16, 16]
+    xs = sorted(float(np.mean(np.asarray(g.info["centres_m"])[:, 0])) for g in out.groups)
+    np.testing.assert_allclose(xs, [-2 * CAN_S, 2 * CAN_S], atol=0.003)
+
+
+def test_grouper_keeps_one_pack_under_level_film_whole():
+    cap, regions, ids = _two_touching_packs(0.0)  # film without a joint: one sheet's level
+    out = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(film_valley_split=True), seed=0).group(cap, regions, ids)
+    assert [len(g.region_ids) for g in out.groups] == [32]
