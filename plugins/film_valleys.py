@@ -11,9 +11,11 @@ The rule works on one pack's lattice and the measured points between its product
 product top, below the tops' plane): along each lattice axis, for every line between two rows
 with at least ``min_side_rows`` rows on each side, the median height of the gap points in a
 narrow band around the line is compared, bin by bin along the line (one bin per product), with
-the lines one row to either side. The line is a joint when, in the median over its bins, it
-lies at least ``min_drop_m`` below the mean of its two neighbours, and below it in at least 70%
-of the bins. The deepest joint is cut; the parts are tested again.
+the lines one row to either side (their mean; the one with data where the other has none). The
+line is a joint when, in the median over its bins, it lies at least ``min_drop_m`` below them,
+and below them in at least 70% of the bins, and the rows on both sides of it hold at least 80%
+of the pack's columns (whole sides of two packs, not the ragged edge of a pack seen in part).
+The deepest joint is cut; the parts are tested again.
 Where the film returns nothing, nothing is cut.
 
 Units: metres; inputs are in the pack plane (2D coordinates) plus heights along its normal.
@@ -30,7 +32,9 @@ _BAND_REL = 0.125
 _MIN_BIN_SAMPLES = 8
 """Gap points a bin needs for its median."""
 _MIN_BINS = 2
-"""Bins with a median on the line and both neighbours that a joint needs."""
+"""Bins with a median on the line and on a line beside it that a joint needs."""
+_MIN_FULL_ROW = 0.8
+"""Share of the pack's columns each of the two rows beside a joint must hold."""
 _MIN_CONSISTENT = 0.7
 """Fraction of those bins where the line lies below its neighbours' mean."""
 
@@ -92,6 +96,8 @@ def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h
         n_rows = int(rows.max()) + 1
         if n_rows < 2 * min_side_rows:
             continue
+        per_row = np.bincount(rows, minlength=n_rows)
+        n_cols = int(rows_along(w, s_w).max()) + 1
         row_pos = np.array([t[rows == r].mean() for r in range(n_rows)])
         lines = 0.5 * (row_pos[:-1] + row_pos[1:])
         w0 = float(w.min()) - 0.5 * s_w
@@ -101,7 +107,13 @@ def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h
             # line k lies between rows k and k + 1; its neighbours are lines k - 1 and k + 1
             if k - 1 < 0 or k + 1 >= len(lines):
                 continue
-            drop = 0.5 * (med[k - 1] + med[k + 1]) - med[k]  # below its neighbours' mean (NaN: no data)
+            if min(per_row[k], per_row[k + 1]) < _MIN_FULL_ROW * n_cols:
+                continue  # the rows either side of a joint are whole pack sides
+            both = np.stack([med[k - 1], med[k + 1]])
+            seen = np.isfinite(both)
+            beside = np.where(seen, both, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
+            beside[~seen.any(axis=0)] = np.nan  # the lines beside it: their mean, or the one seen here
+            drop = beside - med[k]
             valid = np.isfinite(drop)
             if valid.sum() < _MIN_BINS:
                 continue

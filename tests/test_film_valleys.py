@@ -94,3 +94,18 @@ def test_grouper_keeps_one_pack_under_level_film_whole():
     cap, regions, ids = _two_touching_packs(0.0)  # film without a joint: one sheet's level
     out = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(film_valley_split=True), seed=0).group(cap, regions, ids)
     assert [len(g.region_ids) for g in out.groups] == [32]
+
+
+def test_no_joint_beside_a_ragged_row():
+    """The rows either side of a joint are whole sides of two packs: where one of them lacks
+    products (a pack seen in part, tops missed), a valley there cuts nothing."""
+    xy, pairs = lattice(4, 4)
+    pts, h = gap_points(xy, CAN_S, -0.015, 0.0, 0.010, 0.0005)
+    gone = np.nonzero(np.isclose(xy[:, 0], CAN_S / 2) & (xy[:, 1] > 0))[0]  # 2 of the 4 beside the joint
+    keep = np.setdiff1d(np.arange(16), gone)
+    remap = np.full(16, -1)
+    remap[keep] = np.arange(len(keep))
+    sub = remap[pairs]
+    sub = sub[(sub >= 0).all(axis=1)]
+    assert best_valley_cut(xy[keep], sub, pts, h, 0.004) is None
+    assert best_valley_cut(xy, pairs, pts, h, 0.004) is not None
