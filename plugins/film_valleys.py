@@ -23,6 +23,7 @@ Units: metres; inputs are in the pack plane (2D coordinates) plus heights along 
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from plugins.pack_rows import lattice_angle, rows_along
@@ -44,23 +45,46 @@ def line_medians(ft: np.ndarray, fw: np.ndarray, fh: np.ndarray, lines: np.ndarr
     """(L, B) median gap height per line and bin (NaN with fewer than ``_MIN_BIN_SAMPLES`` points).
 
     ``ft`` / ``fw``: gap points' coordinates across / along the lines; ``fh``: their heights;
-    ``lines``: (L,) line positions on the ``ft`` axis; bins of width ``bin_w`` from ``w0``."""
-    out = np.full((len(lines), n_bins), np.nan)
+    ``lines``: (L,) increasing line positions on the ``ft`` axis, bands of half-width ``band``
+    not overlapping; bins of width ``bin_w`` from ``w0``."""
+    n_lines = len(lines)
+    out = np.full(n_lines * n_bins, np.nan)
+    if n_lines == 0 or n_bins <= 0:
+        return out.reshape(n_lines, max(n_bins, 0))
+    k = np.clip(np.searchsorted(0.5 * (lines[:-1] + lines[1:]), ft), 0, n_lines - 1)  # nearest line
     j = np.floor((fw - w0) / bin_w).astype(np.int64)
-    ok = (j >= 0) & (j < n_bins)
-    for k, pos in enumerate(lines):
-        sel = ok & (np.abs(ft - pos) <= band)
-        if sel.sum() < _MIN_BIN_SAMPLES:
-            continue
-        jj, hh = j[sel], fh[sel]
-        order = np.lexsort((hh, jj))
-        jj, hh = jj[order], hh[order]
-        starts = np.searchsorted(jj, np.arange(n_bins), side="left")
-        ends = np.searchsorted(jj, np.arange(n_bins), side="right")
-        counts = ends - starts
-        for b in np.nonzero(counts >= _MIN_BIN_SAMPLES)[0]:
-            out[k, b] = float(np.median(hh[starts[b]:ends[b]]))
-    return out
+    ok = (np.abs(ft - lines[k]) <= band) & (j >= 0) & (j < n_bins)
+    key = k[ok] * n_bins + j[ok]
+    h = fh[ok]
+    order = np.lexsort((h, key))
+    key, h = key[order], h[order]
+    groups, starts, counts = np.unique(key, return_index=True, return_counts=True)
+    full = counts >= _MIN_BIN_SAMPLES
+    g, st, n = groups[full], starts[full], counts[full]
+    out[g] = 0.5 * (h[st + (n - 1) // 2] + h[st + n // 2])  # the median of each sorted group
+    return out.reshape(n_lines, n_bins)
+
+
+def off_products(gap_xy: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """(M,) bool: points farther than ``radius`` from every centre (in the plane).
+
+    The centres' discs are drawn into a raster of ``radius`` / 16 cells (at least 0.5 mm) over
+    the points' extent; a point is on a product when its cell is."""
+    keep = np.ones(len(gap_xy), dtype=bool)
+    if not len(gap_xy) or not len(centres) or radius <= 0:
+        return keep
+    lo = np.minimum(gap_xy.min(axis=0), centres.min(axis=0)) - radius
+    hi = np.maximum(gap_xy.max(axis=0), centres.max(axis=0)) + radius
+    cell = max(radius / 16.0, 0.0005, float((hi - lo).max()) / 8000.0)
+    shape = tuple(int(x) for x in np.ceil((hi - lo) / cell)[::-1] + 1)  # rows = y, cols = x
+    disc = np.zeros(shape, dtype=np.uint8)
+    shift = 4  # sub-cell precision of the circle centres (1/16 cell)
+    cc = np.round((centres - lo) / cell * (1 << shift)).astype(np.int64)
+    r = int(round(radius / cell * (1 << shift)))
+    for cx, cy in cc:
+        cv2.circle(disc, (int(cx), int(cy)), r, 1, thickness=-1, lineType=cv2.LINE_8, shift=shift)
+    ij = np.floor((gap_xy - lo) / cell).astype(np.int64)
+    return disc[ij[:, 1], ij[:, 0]] == 0
 
 
 def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray,
@@ -138,23 +162,22 @@ def film_valley_split(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap
     if len(pairs) < 3 or len(gap_h) < _MIN_BIN_SAMPLES:
         return labels
     half = 0.5 * float(np.median(np.linalg.norm(xy[pairs[:, 1]] - xy[pairs[:, 0]], axis=1)))
-    near = np.zeros(len(gap_h), dtype=bool)
-    for c in xy:  # K products, vectorised over the points
-        near |= ((gap_xy - c) ** 2).sum(axis=1) <= half * half
-    gap_xy, gap_h = gap_xy[~near], gap_h[~near]
-    todo = [np.arange(len(xy))]
+    off = off_products(gap_xy, xy, half)
+    todo = [(np.arange(len(xy)), gap_xy[off], gap_h[off])]
     next_label = 1
     while todo:
-        nodes = todo.pop()
+        nodes, pts, hts = todo.pop()
         local = np.full(len(xy), -1, dtype=np.int64)
         local[nodes] = np.arange(len(nodes))
         inside = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0) if len(pairs) else np.zeros(0, bool)
-        side = best_valley_cut(xy[nodes], local[pairs[inside]], gap_xy, gap_h, min_drop_m, min_side_rows,
-                               min_part)
+        side = best_valley_cut(xy[nodes], local[pairs[inside]], pts, hts, min_drop_m, min_side_rows, min_part)
         if side is None:
             continue
         labels[nodes[side]] = next_label
         next_label += 1
-        todo.extend([nodes[side], nodes[~side]])
+        for part in (nodes[side], nodes[~side]):  # each part keeps the points over its own extent
+            lo, hi = xy[part].min(axis=0) - 2 * half, xy[part].max(axis=0) + 2 * half
+            within = ((pts >= lo) & (pts <= hi)).all(axis=1)
+            todo.append((part, pts[within], hts[within]))
     _, labels = np.unique(labels, return_inverse=True)
     return labels.astype(np.int64)
