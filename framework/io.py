@@ -215,8 +215,12 @@ def intensity_to_float(img: np.ndarray, path: Path) -> np.ndarray:
 def sanitize_points(points: np.ndarray) -> np.ndarray:
     """Mark non-finite, non-positive-z and absurdly far points as not measured (NaN)."""
     pts = np.array(points, dtype=np.float32, copy=True)
-    with np.errstate(invalid="ignore"):
-        bad = ~np.isfinite(pts).all(axis=2) | (pts[..., 2] <= 0) | (np.abs(pts) > MAX_ABS_COORD_M).any(axis=2)
+    x, y, z = pts[..., 0], pts[..., 1], pts[..., 2]
+    with np.errstate(invalid="ignore", over="ignore"):
+        # a channel sum is NaN or inf when any channel is (or when finite ones overflow, which
+        # takes a coordinate far beyond MAX_ABS_COORD_M): one pass instead of a reduction over axis 2
+        bad = ~np.isfinite(x + y + z) | (z <= 0)
+        bad |= np.maximum(np.maximum(np.abs(x), np.abs(y)), np.abs(z)) > MAX_ABS_COORD_M
     pts[bad] = np.nan
     return pts
 
@@ -230,7 +234,9 @@ def check_metres(points: np.ndarray, path: Path, field: str) -> None:
     and 100 000 (a sensor 1-100 m away, in mm), none of them a plausible depth in metres. Sensor
     garbage (a few absurd values among metres, or 1e9 everywhere) is left to :func:`sanitize_points`."""
     if points.ndim == 3 and points.shape[-1] == 3:
-        z = points[..., 2][np.isfinite(points).all(axis=-1)]
+        with np.errstate(invalid="ignore", over="ignore"):
+            finite = np.isfinite(points[..., 0] + points[..., 1] + points[..., 2])  # (any channel not)
+        z = points[..., 2][finite]
     elif points.ndim == 2:
         z = points[np.isfinite(points)]
     else:
