@@ -65,11 +65,14 @@ def test_level_film_a_shallow_valley_or_small_parts_cut_nothing():
     assert best_valley_cut(xy3, pairs3, p3, h3, 0.004) is None
 
 
-def _two_touching_packs(joint_groove_m: float) -> tuple:
+def _two_touching_packs(joint_groove_m: float, lid_noise_m: float = 0.0) -> tuple:
     """Two 4 x 4 can packs pressed together exactly aligned (lids r 30 mm at 66 mm), each under
-    a film sheet 15 mm below the lids whose edges round down by ``joint_groove_m``."""
+    a film sheet 15 mm below the lids whose edges round down by ``joint_groove_m`` (a valley of
+    about 8.6 mm in the band medians for 20 mm); lid heights scattered by ``lid_noise_m``."""
     half = 2 * CAN_S
     discs = sb.pack(-half, 0.0, 4, 4, CAN_S, 0.03, TOP_H) + sb.pack(half, 0.0, 4, 4, CAN_S, 0.03, TOP_H)
+    jitter = np.random.default_rng(3).normal(0.0, lid_noise_m, len(discs))
+    discs = [sb.Disc(d.x, d.y, d.radius_m, d.height_m + float(dz)) for d, dz in zip(discs, jitter, strict=True)]
     films = [sb.BoxTop(x, 0.0, 4 * CAN_S, 4 * CAN_S, TOP_H - 0.015, edge_radius_m=joint_groove_m)
              for x in (-half, half)]
     scene = sb.Scene(boxes=films, discs=discs)
@@ -109,3 +112,17 @@ def test_no_joint_beside_a_ragged_row():
     sub = sub[(sub >= 0).all(axis=1)]
     assert best_valley_cut(xy[keep], sub, pts, h, 0.004) is None
     assert best_valley_cut(xy, pairs, pts, h, 0.004) is not None
+
+
+def test_tops_as_noisy_as_the_valley_is_deep_cut_nothing():
+    """The valley must also be 3 x the tops' own depth noise (robust sigma of the measured lid
+    heights): 6 mm of scatter puts the bound beyond this 8.6 mm valley."""
+    params = SurfaceGraphGrouper.Params(film_valley_split=True)
+    cap, regions, ids = _two_touching_packs(0.02, lid_noise_m=0.0005)
+    assert sorted(len(g.region_ids) for g in SurfaceGraphGrouper(params, seed=0).group(cap, regions, ids).groups) \
+        == [16, 16]
+    cap, regions, ids = _two_touching_packs(0.02, lid_noise_m=0.006)  # (one lid leaves the layer)
+    assert len(SurfaceGraphGrouper(params, seed=0).group(cap, regions, ids).groups) == 1
+    loose = params.model_copy(update={"film_valley_noise_k": 0.0})
+    halves = SurfaceGraphGrouper(loose, seed=0).group(cap, regions, ids).groups
+    assert len(halves) == 2 and min(len(g.region_ids) for g in halves) >= 15
