@@ -94,7 +94,7 @@ routes:
         layer_normal: scene_up   # beyond the paper: ... judged against the scene's up (the floor's normal) for
                                  # every top, not the tops' own normals, which film and core walls scatter
         film_valley_split: true  # beyond the paper: cut a pack along a lattice line where the film between its
-                                 # products lies 4 mm (and 3 x the tops' noise) below the lines beside it: the
+                                 # products lies 3.5 mm (and 3 x the tops' noise) below the lines beside it: the
                                  # films of two packs pressed together wrap down into their joint
     pose:
       plugin: plane_ransac

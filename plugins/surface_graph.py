@@ -333,7 +333,7 @@ class SurfaceGraphGrouper(Stage):
         """Beyond the paper: cut a pack along a lattice line where the film seen between its products
         lies lower than along the lines beside it (film wraps down into the joint of two packs
         pressed together; :mod:`plugins.film_valleys`), ``lattice_min_side`` rows each side."""
-        film_valley_min_drop_m: float = Field(default=0.004, gt=0.0, le=0.1)
+        film_valley_min_drop_m: float = Field(default=0.0035, gt=0.0, le=0.1)
         """``film_valley_split``: median depth of the valley below the mean of the lines beside it."""
         film_valley_noise_k: float = Field(default=3.0, ge=0.0, le=100.0)
         """``film_valley_split``: ... and at least this many times the tops' own depth noise about
