@@ -43,8 +43,10 @@ tops much closer than the spacing into one product (pieces of a speckled lid), b
 shifted sideways (:mod:`plugins.pack_rows`), after step 4, and with ``bridge_split`` also at a
 lone bridge edge shifted or lengthened the same way; ``drop_interlopers`` sets aside a top the
 median cut left alone among candidate edges to two or more tops and links the layer again;
-``lattice_prior`` splits a pack whose lattice is a whole multiple of the lattice other packs show,
-last.
+``film_valley_split`` then cuts a pack along a lattice line where the film seen between its
+products dips (two packs pressed together, :mod:`plugins.film_valleys`); ``layer_normal:
+scene_up`` judges the layer planes of step 2 against the floor's normal; ``lattice_prior`` splits
+a pack whose lattice is a whole multiple of the lattice other packs show, last.
 
 Each :class:`Group` carries ``info``: ``spacing_m`` (median centre spacing of its kept edges;
 for a pack without edges, the median spacing of its layer, else the top's equivalent
