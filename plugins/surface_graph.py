@@ -694,6 +694,7 @@ class SurfaceGraphGrouper(Stage):
         p = self.params
         out: list[PackSplit] = []
         top_ids = np.asarray(ids, dtype=np.int64)
+        is_top: np.ndarray | None = None  # label -> product top (a lookup table, not np.isin per window)
         for split in splits:
             if split.edges.size < 3 or len(split.nodes) < 2 * p.film_valley_min_part:
                 out.append(split)
@@ -708,7 +709,12 @@ class SurfaceGraphGrouper(Stage):
             u0, v0 = max(0, int(box[:, 0].min()) - pad), max(0, int(box[:, 1].min()) - pad)
             u1, v1 = min(w, int(box[:, 2].max()) + pad + 1), min(h, int(box[:, 3].max()) + pad + 1)
             win = (slice(v0, v1), slice(u0, u1))
-            free = capture.valid[win] & ~np.isin(regions.labels[win], top_ids)
+            lab = regions.labels[win]
+            top_label = int(lab.max(initial=0))
+            if is_top is None or is_top.size <= top_label:
+                is_top = np.zeros(max(top_label, int(top_ids.max(initial=0))) + 1, dtype=bool)
+                is_top[top_ids] = True
+            free = capture.valid[win] & ~is_top[lab]
             pts = capture.points[win][free].astype(np.float64)
             level = float(np.median(c @ plane_n))
             height = pts @ plane_n - level  # negative: below the tops
