@@ -38,6 +38,8 @@ _MIN_FULL_ROW = 0.8
 """Share of the pack's columns each of the two rows beside a joint must hold."""
 _MIN_CONSISTENT = 0.7
 """Fraction of those bins where the line lies below its neighbours' mean."""
+_AXIS_TOL_DEG = 20.0
+"""Edges within this angle of a lattice axis are that axis's edges (as in :mod:`plugins.pack_rows`)."""
 
 
 def line_medians(ft: np.ndarray, fw: np.ndarray, fh: np.ndarray, lines: np.ndarray, band: float,
@@ -97,7 +99,7 @@ def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h
     pairs : (E, 2) local node indices of the pack's edges (they give the lattice axes).
     gap_xy : (M, 2) gap points (between products) in the same plane coordinates.
     gap_h : (M,) their heights along the plane normal (negative: below the tops), metres.
-    min_drop_m : required median depth of the valley below the lower neighbouring line.
+    min_drop_m : required median depth of the valley below the lines one row to either side.
     min_side_rows : rows each part needs along the cut axis.
     min_part : nodes each part needs.
     """
@@ -111,7 +113,7 @@ def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h
         u = np.array([np.cos(th), np.sin(th)])
         w_axis = np.array([-u[1], u[0]])
         cos = np.abs(vec @ u) / np.maximum(lengths, 1e-12)
-        along, across = cos >= np.cos(np.radians(20.0)), cos <= np.sin(np.radians(20.0))
+        along, across = cos >= np.cos(np.radians(_AXIS_TOL_DEG)), cos <= np.sin(np.radians(_AXIS_TOL_DEG))
         if along.sum() < 2 or across.sum() < 1:
             continue
         s_t, s_w = float(np.median(lengths[along])), float(np.median(lengths[across]))
