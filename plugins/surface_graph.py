@@ -311,6 +311,20 @@ class PackSplit:
     tolerance_m: float
 
 
+def split_by_parts(split: PackSplit, parts: np.ndarray, edge_nodes: np.ndarray) -> list[PackSplit]:
+    """``split`` cut into its parts: ``parts`` (K,) part label 0..P-1 per node of ``split.nodes``,
+    ``edge_nodes`` (E, 2) the local node indices of ``split.edges``; an edge is kept by the part
+    holding both its ends. Unchanged (``[split]``) when every node is in part 0."""
+    if parts.max() == 0:
+        return [split]
+    e_part = parts[edge_nodes]
+    out = []
+    for k in range(int(parts.max()) + 1):
+        keep = (e_part[:, 0] == k) & (e_part[:, 1] == k)
+        out.append(PackSplit(split.nodes[parts == k], split.edges[keep], split.median_m, split.tolerance_m))
+    return out
+
+
 class SurfaceGraphGrouper(Stage):
     """Surface graph of product tops; packs = components of homogeneous centre spacing."""
 
@@ -676,13 +690,7 @@ class SurfaceGraphGrouper(Stage):
             parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], min_gap,
                                   p.row_gap_z, min_shift_m=p.row_shift_min_m, bridges=p.bridge_split,
                                   bridge_min_part=max(2, p.min_pack_products))
-            if parts.max() == 0:
-                out.append(split)
-                continue
-            e_part = parts[local[pairs[split.edges]]]
-            for k in range(int(parts.max()) + 1):
-                keep = (e_part[:, 0] == k) & (e_part[:, 1] == k)
-                out.append(PackSplit(split.nodes[parts == k], split.edges[keep], split.median_m, split.tolerance_m))
+            out.extend(split_by_parts(split, parts, local[pairs[split.edges]]))
         return out
 
     def split_film_valleys(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
@@ -730,13 +738,7 @@ class SurfaceGraphGrouper(Stage):
             parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts[film] - origin) @ basis,
                                       height[film], min_drop, p.lattice_min_side,
                                       p.film_valley_min_part)
-            if parts.max() == 0:
-                out.append(split)
-                continue
-            e_part = parts[local[pairs[split.edges]]]
-            for k in range(int(parts.max()) + 1):
-                keep = (e_part[:, 0] == k) & (e_part[:, 1] == k)
-                out.append(PackSplit(split.nodes[parts == k], split.edges[keep], split.median_m, split.tolerance_m))
+            out.extend(split_by_parts(split, parts, local[pairs[split.edges]]))
         return out
 
     def split_by_lattice(self, groups: list[Group], medians: list[float], tolerances: list[float],
