@@ -48,6 +48,9 @@ classifier:
                                  # (roll tops joined where they touch) is split into those product tops
     circle_min_region_share: 0.7 # beyond the paper: a filled rectangle whose circle holds under 70% of it is a
                                  # carton product's oblong top, kept whole (not cut to a circle at one end)
+    product_slope_noise_k: 2.0   # beyond the paper: a small region tilted past 20 deg whose heights spread less than 2 x the
+                                 # sensor's noise (the carton faces' scatter about their planes) is level: a lid under 1-2 cm
+                                 # of consumer-stereo noise looks tilted by tens of degrees
     drop_tops_below_tops: true   # beyond the paper: a "top" whose circle encloses a top 2 cm higher (a bottle's
                                  # shoulder ring around its cap) is a lower part of that product: noise
 

@@ -50,6 +50,7 @@ from pydantic import Field, model_validator
 
 from framework.geometry import masked_box_filter, scene_up
 from framework.hookspecs import hookimpl
+from framework.region_planes import plane_spreads
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Camera, Capture, Classification, Regions
 from plugins.carton_seams import SeamRule, split_at_seams, split_pixels
@@ -124,6 +125,12 @@ class AreaCircle(Stage):
         product_max_tilt_deg: float = Field(default=20.0, ge=0.0, le=90.0)
         """A product top (cap, lid, roll end) is flat and level: its normal lies within this angle
         of "up"; sloped fragments (bottle shoulders, film folds) are noise."""
+        product_slope_noise_k: float = Field(default=0.0, ge=0.0, le=100.0)
+        """Beyond the paper, 0 = off: a small region tilted beyond ``product_max_tilt_deg`` still
+        counts as level when its heights along "up" spread less than this many times the sensor's
+        noise, measured as the median scatter of the capture's box-sized faces about their own
+        planes (:func:`noise_level`): its tilt is the noise, not a slope (a lid under 1-2 cm of
+        consumer-stereo noise)."""
         drop_tops_below_tops: bool = False
         """Beyond the paper: a product top's circle that encloses the circle of a product top at
         least ``support_step_m`` higher is a lower part of that product (a bottle's shoulder
@@ -317,6 +324,9 @@ class AreaCircle(Stage):
         up = up_direction(regions, p.support_max_tilt_deg)
         cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
         level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
+        if p.product_slope_noise_k > 0 and n:
+            small = regions.area_m2 < p.box_min_area_m2
+            level |= noise_level(capture, regions, ~level & small, ~small, up, p.product_slope_noise_k)
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
         seam_parts: list[int] = []
         product_parts: list[int] = []
@@ -811,6 +821,33 @@ def part_rectangles(regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
     ends = np.cumsum(np.bincount(part, minlength=k + 1))
     return [pixels_are_rectangle(regions.labels.shape, pix[order[ends[j - 1]:ends[j]]], side_px, p.rect_max_aspect,
                                  p.rect_min_fill) for j in range(1, k + 1)]
+
+
+_NOISE_FACE_PX = 2000
+"""Pixels (evenly strided) of each large face that measure the sensor's noise."""
+
+
+def noise_level(capture: Capture, regions: Regions, select: np.ndarray, faces: np.ndarray, up: np.ndarray,
+                k: float) -> np.ndarray:
+    """(N,) bool: the regions ``select`` whose heights along ``up`` spread less than ``k`` times
+    the sensor's noise, the median scatter of the large ``faces`` about their own planes
+    (:func:`framework.region_planes.plane_spreads`; at most ~2000 evenly strided pixels each).
+    None is when no face gives a noise."""
+    out = np.zeros(len(regions), dtype=bool)
+    sel, big = np.flatnonzero(select), np.flatnonzero(faces)
+    if not sel.size or not big.size:
+        return out
+    pts = capture.points.reshape(-1, 3)
+    faces_px = [regions.pixels(int(rid)) for rid in regions.ids[big]]
+    faces_px = [r[::max(1, r.size // _NOISE_FACE_PX)] for r in faces_px]
+    _, scatter = plane_spreads(pts, np.concatenate(faces_px), np.array([r.size for r in faces_px]), up)
+    if not np.isfinite(scatter).any():
+        return out
+    noise = float(np.nanmedian(scatter))
+    runs = [regions.pixels(int(rid)) for rid in regions.ids[sel]]
+    spread, _ = plane_spreads(pts, np.concatenate(runs), np.array([r.size for r in runs]), up)
+    out[sel] = np.nan_to_num(spread, nan=np.inf) < k * noise
+    return out
 
 
 def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:
