@@ -339,3 +339,17 @@ def test_dense_dropouts_at_some_pixels_equal_the_whole_image_test_there(n):
     assert full[where].any() and not full[where].all()
     np.testing.assert_array_equal(we.dense_dropouts_at(z, valid, n, 0.4, 0.02, where), full & where)
     assert not we.dense_dropouts_at(z, valid, n, 0.4, 0.02, np.zeros_like(valid)).any()
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.1, 0.25, 0.5, 0.75, 0.8, 1.0])
+def test_edge_value_exponents_match_numpy_power_within_two_ulp(alpha):
+    """The products-of-square-roots fast path for half-whole exponents stays within 2 float32 ulp."""
+    rng = np.random.default_rng(3)
+    l, c = (rng.random((40, 50), dtype=np.float32) for _ in range(2))
+    ref = (np.power(l, np.float32(2 * alpha)) * np.power(c, np.float32(2 * (1 - alpha)))).astype(np.float32)
+    l0, c0 = l.copy(), c.copy()
+    got = we.edge_value(l, c, alpha)
+    assert got.dtype == np.float32 and got.shape == l.shape
+    assert np.abs(got.view(np.int32).astype(np.int64) - ref.view(np.int32)).max() <= 2
+    np.testing.assert_array_equal(l, l0)  # the inputs are not written to
+    np.testing.assert_array_equal(c, c0)
