@@ -38,7 +38,12 @@ def segment_medians(values: np.ndarray, seg: np.ndarray, counts: np.ndarray) -> 
     """
     if values.size == 0:
         return np.full(counts.size, np.nan)
-    ranked = values[np.lexsort((values, seg))]
+    # one sort of a single key (segment, then value): segments are offset by more than the
+    # values' range, which float64 keeps to ~1e-12 of it for thousands of segments
+    lo_v = float(values.min())
+    span = float(values.max()) - lo_v
+    key = seg * (2.0 * span + 1.0) + (values - lo_v)
+    ranked = values[np.argsort(key)]
     start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     top = values.size - 1
     lo = ranked[np.minimum(start + np.maximum(counts - 1, 0) // 2, top)]
