@@ -114,6 +114,13 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     frag_sizes = np.bincount(fragments.ravel()) if fragments is not None else None
     out = []
     for u, v, r in found:
+        if len(known):  # (first: it needs no pixels)
+            dist = np.hypot(known[:, 0] - u, known[:, 1] - v)
+            inside_known = dist < known[:, 2]
+            if fragments is None and inside_known.any():
+                continue
+            if fragments is not None and ((dist < _CONCENTRIC * r) | (inside_known & (known[:, 2] >= r))).any():
+                continue  # the top is known (or this is a print inside a larger known top)
         box = (max(0, int(u - _RING[1] * r) - 1), max(0, int(v - _RING[1] * r) - 1),
                min(w, int(u + _RING[1] * r) + 2), min(h, int(v + _RING[1] * r) + 2))
         uu, vv = np.meshgrid(np.arange(box[0], box[2]), np.arange(box[1], box[3]))
@@ -123,13 +130,6 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
         if not disc.any() or not ring.any():
             continue
         sl = (slice(box[1], box[3]), slice(box[0], box[2]))
-        if len(known):
-            dist = np.hypot(known[:, 0] - u, known[:, 1] - v)
-            inside_known = dist < known[:, 2]
-            if fragments is None and inside_known.any():
-                continue
-            if fragments is not None and ((dist < _CONCENTRIC * r) | (inside_known & (known[:, 2] >= r))).any():
-                continue  # the top is known (or this is a print inside a larger known top)
         absorbed = _absorbed(fragments[sl], d, r, frag_sizes) if fragments is not None else None
         taken_here = taken[sl] if absorbed is None else taken[sl] & ~absorbed
         if taken_here[disc].mean() > _MAX_TAKEN:
