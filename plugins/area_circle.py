@@ -832,7 +832,7 @@ def noise_level(capture: Capture, regions: Regions, select: np.ndarray, faces: n
     """(N,) bool: the regions ``select`` whose heights along ``up`` spread less than ``k`` times
     the sensor's noise, the median scatter of the large ``faces`` about their own planes
     (:func:`framework.region_planes.plane_spreads`; at most ~2000 evenly strided pixels each).
-    None is when no face gives a noise."""
+    All False when no face gives a noise."""
     out = np.zeros(len(regions), dtype=bool)
     sel, big = np.flatnonzero(select), np.flatnonzero(faces)
     if not sel.size or not big.size:

@@ -66,17 +66,29 @@ def _spread(values: np.ndarray, ref: float) -> float:
     return max(1.4826 * float(np.median(np.abs(values - ref))), _MIN_SIGMA_M)
 
 
-def _excess(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float
-            ) -> tuple[float, float]:
-    """(median excess of ``values[cross]`` over ``values[other]``, the excess it needs): at least
-    ``minimum`` and ``z`` standard errors of the difference of the two medians."""
-    ref = float(np.median(values[other]))
-    sigma = _spread(values[other], ref)
-    excess = float(np.median(values[cross])) - ref  # the median: one noisy edge is no gap
-    if float((np.sign(values[cross] - ref) == np.sign(excess)).mean()) < _MIN_CONSISTENT:
-        excess = 0.0  # not all (nearly) the crossing edges agree
-    n_c, n_o = int(cross.sum()), int(other.sum())
-    return excess, max(minimum, z * _MEDIAN_SE * sigma * np.sqrt(1.0 / n_c + 1.0 / n_o))
+def _masked_medians(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``np.median(values[row])`` for every row of the (R, E) bool ``mask`` (rows with at least
+    one True), exactly: the middle value, or the mean of the middle two."""
+    n = mask.sum(axis=1)
+    ranked = np.sort(np.where(mask, values, np.inf), axis=1)
+    rows = np.arange(mask.shape[0])
+    upper = ranked[rows, n // 2]
+    return np.where(n % 2 == 1, upper, (ranked[rows, np.maximum(n // 2 - 1, 0)] + upper) / 2)
+
+
+def _excess_rows(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_excess` for every row of the (R, E) bool masks ``cross`` and ``other`` at once
+    (each row with at least one crossing and one other edge)."""
+    ref = _masked_medians(values, other)
+    spread = 1.4826 * _masked_medians(np.abs(values[None, :] - ref[:, None]), other)
+    sigma = np.maximum(spread, _MIN_SIGMA_M)
+    excess = _masked_medians(values, cross) - ref  # the median: one noisy edge is no gap
+    n_c, n_o = cross.sum(axis=1), other.sum(axis=1)
+    agree = (np.sign(values[None, :] - ref[:, None]) == np.sign(excess)[:, None]) & cross
+    excess = np.where(agree.sum(axis=1) / np.maximum(n_c, 1) < _MIN_CONSISTENT, 0.0, excess)  # not all agree
+    need = np.maximum(minimum, z * _MEDIAN_SE * sigma * np.sqrt(1.0 / n_c + 1.0 / n_o))
+    return excess, need
 
 
 def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, min_part: int,
@@ -114,17 +126,21 @@ def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, 
         ra, rb = rows[pairs[:, 0]], rows[pairs[:, 1]]
         lo = np.minimum(ra, rb)
         axis_edges = along & (np.abs(ra - rb) == 1)
-        for r in range(int(rows.max())):
-            cross = axis_edges & (lo == r)
-            other = axis_edges & ~cross
-            side = rows > r
-            if cross.sum() < 2 or other.sum() < 2 or min(side.sum(), (~side).sum()) < min_part:
-                continue
-            gap, need_gap = _excess(a, cross, other, z, min_gap_m)  # packs apart along u
-            shift, need_shift = _excess(b, cross, other, z, shift_min)  # ... or shifted sideways
-            score = max(gap / need_gap, abs(shift) / need_shift)
+        # every boundary between consecutive rows at once: row r of the masks is boundary r
+        bounds = np.arange(int(rows.max()))
+        cross = axis_edges[None, :] & (lo[None, :] == bounds[:, None])
+        other = axis_edges[None, :] & ~cross
+        n_side = (rows[None, :] > bounds[:, None]).sum(axis=1)
+        ok = (cross.sum(axis=1) >= 2) & (other.sum(axis=1) >= 2) & (np.minimum(n_side, len(rows) - n_side) >= min_part)
+        if not ok.any():
+            continue
+        cand = bounds[ok]
+        gap, need_gap = _excess_rows(a, cross[ok], other[ok], z, min_gap_m)  # packs apart along u
+        shift, need_shift = _excess_rows(b, cross[ok], other[ok], z, shift_min)  # ... or shifted sideways
+        scores = np.maximum(gap / need_gap, np.abs(shift) / need_shift)
+        for r, score in zip(cand.tolist(), scores.tolist(), strict=True):
             if score >= 1.0 and (best is None or score > best[0]):
-                best = (score, side)
+                best = (score, rows > r)
     return None if best is None else best[1]
 
 
