@@ -96,7 +96,16 @@ def box_sum(plane: np.ndarray, ksize: int) -> np.ndarray:
 
 def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5,
                         planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """Unit surface normals of an organised cloud, oriented towards the camera.
+    """(H, W, 3) float32 unit surface normals of an organised cloud, oriented towards the camera
+    (NaN at invalid pixels): :func:`normal_planes_from_points` merged into one array."""
+    return cv2.merge(list(normal_planes_from_points(points, valid, ksize, planes)))
+
+
+def normal_planes_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5,
+                              planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit surface normals of an organised cloud, oriented towards the camera, one plane per
+    component.
 
     The point map is smoothed as :func:`masked_box_filter` does (0 where a window holds no
     valid pixel), differentiated with Sobel along both image axes, and the two tangents crossed.
@@ -111,7 +120,7 @@ def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5,
 
     Returns
     -------
-    (H, W, 3) float32; NaN at invalid pixels.
+    nx, ny, nz : (H, W) float32; NaN at invalid pixels.
     """
     if planes is None:
         planes = filled_planes(points, valid)
@@ -141,7 +150,7 @@ def normals_from_points(points: np.ndarray, valid: np.ndarray, ksize: int = 5,
     nx *= scale
     ny *= scale
     nz *= scale
-    return cv2.merge([nx, ny, nz])
+    return nx, ny, nz
 
 
 def pixel_area_m2(points: np.ndarray, fx: float, fy: float) -> np.ndarray:

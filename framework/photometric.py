@@ -18,7 +18,7 @@ from framework.types import Capture
 
 _SAMPLES = 40_000
 """The percentile is taken over an evenly strided sample of about this many pixels."""
-_GEOMETRY_CACHE = ("valid", "filled_planes", "normals", "pixel_area_m2")
+_GEOMETRY_CACHE = ("valid", "filled_planes", "normal_planes", "normals", "pixel_area_m2")
 """Derived per-capture geometry that does not depend on the intensity (kept when it is scaled)."""
 
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 from typing import Any, Literal
 
+import cv2
 import numpy as np
 
 from framework import geometry
@@ -83,9 +84,15 @@ class Capture:
         return geometry.filled_planes(self.points, self.valid)
 
     @cached_property
+    def normal_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The x, y, z components (H, W) float32 of :attr:`normals`, one plane each (the input
+        of per-component filters, without splitting the merged array again)."""
+        return geometry.normal_planes_from_points(self.points, self.valid, planes=self.filled_planes)
+
+    @cached_property
     def normals(self) -> np.ndarray:
         """(H, W, 3) float32 unit normals towards the camera, NaN where unknown."""
-        return geometry.normals_from_points(self.points, self.valid, planes=self.filled_planes)
+        return cv2.merge(list(self.normal_planes))
 
     @cached_property
     def pixel_area_m2(self) -> np.ndarray:

@@ -178,7 +178,7 @@ class WatershedEdges(Stage):
             return l, step, holes
 
         side = background(image_maps)
-        dev = surface_deviation(capture.points, valid, capture.normals, smooth_px, window_px, planes)
+        dev = surface_deviation(capture.points, valid, capture.normal_planes, smooth_px, window_px, planes)
         scale = max(p.crease_depth_m, p.crease_noise_k * robust_sigma(dev, valid))
         c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
         l, step, holes = side.result()
@@ -306,7 +306,8 @@ def luminance_gradient(intensity: np.ndarray, sigma_px: float, contrast: float |
     return np.minimum(mag * np.float32(scale), np.float32(1.0))
 
 
-def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray, smooth_px: int,
+def surface_deviation(points: np.ndarray, valid: np.ndarray,
+                      normals: np.ndarray | tuple[np.ndarray, np.ndarray, np.ndarray], smooth_px: int,
                       window_px: int, planes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
                       ) -> np.ndarray:
     """Metric depth curvature: distance of the (lightly smoothed) surface from its local mean.
@@ -322,7 +323,8 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray
     ----------
     points : (H, W, 3) float32 metres, NaN where invalid.
     valid : (H, W) bool.
-    normals : (H, W, 3) float32 unit normals (NaN where unknown).
+    normals : (H, W, 3) float32 unit normals (NaN where unknown), or their three (H, W) planes
+        (``Capture.normal_planes``).
     smooth_px : odd width of the light smoothing (1 = none).
     window_px : odd width of the local-mean window.
     planes : ``geometry.filled_planes(points, valid)`` if already computed.
@@ -340,7 +342,8 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray, normals: np.ndarray
     inv_window = inv_count(window_px)
     inv_smooth = inv_count(smooth_px) if smooth_px > 1 else None
     dev = None
-    for plane, n in zip(planes, cv2.split(normals), strict=True):
+    normal_planes = normals if isinstance(normals, tuple) else cv2.split(normals)
+    for plane, n in zip(planes, normal_planes, strict=True):
         if inv_smooth is None:
             d = plane.copy()
         else:

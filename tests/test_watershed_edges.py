@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import cv2
 import numpy as np
 import pytest
 import scene_builder as sb
@@ -353,3 +354,20 @@ def test_edge_value_exponents_match_numpy_power_within_two_ulp(alpha):
     assert np.abs(got.view(np.int32).astype(np.int64) - ref.view(np.int32)).max() <= 2
     np.testing.assert_array_equal(l, l0)  # the inputs are not written to
     np.testing.assert_array_equal(c, c0)
+
+
+def test_surface_deviation_takes_the_normal_planes_or_the_merged_normals_alike():
+    """``Capture.normal_planes`` are the merged ``Capture.normals`` split, and the curvature is the
+    same from either form."""
+    cam = sb.camera(120, 100, 300.0)
+    scene = sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 0.3, 0.2, 0.3)], discs=[sb.Disc(0.2, 0.1, 0.04, 0.2)],
+                     camera_height_m=1.8)
+    cap = sb.render(scene, cam, depth_noise_m=0.002)
+    planes = cap.normal_planes
+    assert len(planes) == 3 and all(p.shape == cap.shape and p.dtype == np.float32 for p in planes)
+    for plane, part in zip(planes, cv2.split(cap.normals), strict=True):
+        np.testing.assert_array_equal(plane, part)
+    from_planes = we.surface_deviation(cap.points, cap.valid, planes, 1, 7, cap.filled_planes)
+    from_merged = we.surface_deviation(cap.points, cap.valid, cap.normals, 1, 7, cap.filled_planes)
+    np.testing.assert_array_equal(from_planes, from_merged)
+    assert from_planes.max() > 0.01  # the box and disc edges are creases
