@@ -198,6 +198,14 @@ def test_lsq_circle_fit():
     pts = np.stack([10 + 7 * np.cos(t), -3 + 7 * np.sin(t)], 1)
     np.testing.assert_allclose(fit_circle_lsq(pts), (10, -3, 7), atol=1e-9)
     assert fit_circle_lsq(pts[:2]) is None
+    # far from the origin (image pixels of a large capture) the centred fit stays exact
+    np.testing.assert_allclose(fit_circle_lsq(pts + [1900.0, 1400.0]), (1910, 1397, 7), atol=1e-7)
+    # a quarter arc of rounded pixel positions: within half a pixel
+    arc = np.rint(np.stack([40 + 12 * np.cos(t[:13]), 25 + 12 * np.sin(t[:13])], 1))
+    np.testing.assert_allclose(fit_circle_lsq(arc), (40, 25, 12), atol=0.5)
+    # collinear points or one repeated point: no circle (and no exception)
+    assert fit_circle_lsq(np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])) is None
+    assert fit_circle_lsq(np.full((5, 2), 3.0)) is None
 
 
 def test_params_are_validated():
