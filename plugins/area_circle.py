@@ -989,7 +989,7 @@ def fit_circle_lsq(xy: np.ndarray) -> tuple[float, float, float] | None:
     if xy.shape[0] < 3:
         return None
     # the normal equations of the fit, in coordinates centred on the points' mean (well
-    # conditioned); a 3 x 3 solve, ten times faster than a least-squares solver on the points
+    # conditioned); a singular system (collinear or repeated points) has no circle
     mean = xy.astype(np.float64).mean(axis=0)
     x, y = xy[:, 0] - mean[0], xy[:, 1] - mean[1]
     a = np.stack([x, y, np.ones_like(x)], axis=1)
