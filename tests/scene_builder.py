@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
-from framework.types import Camera, Capture, GroundTruthItem
+from framework.types import Camera, Capture, GroundTruthItem, Regions
 
 
 @dataclass
@@ -164,3 +165,27 @@ def label_image(scene: Scene, cam: Camera | None = None) -> np.ndarray:
     """(H, W) int32 ground-truth labels of :func:`render`'s top faces (same hit logic): box
     ``k`` is label ``k + 1``, disc ``k`` is ``len(scene.boxes) + k + 1``, the floor 0."""
     return _ray_cast(scene, cam or camera())[3]
+
+
+def lids_and_a_carton(noise_m: float, corr_px: float, seed: int, slope_deg: float = 0.0
+                      ) -> tuple[Capture, Regions, list[int]]:
+    """A 0.3 x 0.25 m carton and a 2 x 3 pack of 33 mm lids 1.5 m below the camera, depth noise
+    ``noise_m`` correlated over ``corr_px`` pixels (a consumer stereo camera); with
+    ``slope_deg`` the lids slope like shoulders instead. Returns the capture, its ground-truth
+    regions (the floor one region too) and the lids' region ids."""
+    cam = camera(400, 300, 500.0)
+    lids = pack(0.15, 0.0, 2, 3, 0.075, 0.033, 0.3)
+    scene = Scene(boxes=[BoxTop(-0.2, 0.0, 0.3, 0.25, 0.3)], discs=lids, camera_height_m=1.8)
+    cap = render(scene, cam, depth_noise_m=0.0, seed=seed)
+    truth = label_image(scene, cam)
+    depth = cap.points[..., 2].astype(np.float64)
+    if slope_deg:
+        for k, d in enumerate(lids):
+            on = truth == k + 2
+            depth[on] += np.tan(np.radians(slope_deg)) * (cap.points[..., 1][on] - d.y)
+    noise = cv2.GaussianBlur(np.random.default_rng(seed).normal(size=depth.shape), (0, 0), max(corr_px, 1e-3))
+    depth += noise_m * noise / noise.std()
+    rays = cap.points / cap.points[..., 2:3]
+    cap = Capture(intensity=cap.intensity, points=(rays * depth[..., None]).astype(np.float32), camera=cam)
+    labels = np.where(truth == 0, 99, truth).astype(np.int32)  # the floor: one region too
+    return cap, Regions.from_labels(labels, cap), list(range(2, 2 + len(lids)))

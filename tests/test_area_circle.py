@@ -636,28 +636,6 @@ def test_a_carton_printed_in_two_bands_is_split_only_into_cartons_that_look_alik
         assert max((part & (truth == j)).sum() / (part | (truth == j)).sum() for j in (1, 2)) > 0.9
 
 
-def _lids_and_a_carton(noise_m: float, corr_px: float, seed: int, slope_deg: float = 0.0):
-    """A 0.4 x 0.3 m carton and a 2 x 3 pack of 33 mm lids 1.5 m below the camera, depth noise
-    ``noise_m`` correlated over ``corr_px`` pixels (a consumer stereo camera); with
-    ``slope_deg`` the lids slope like shoulders instead. Returns (capture, regions, lid ids)."""
-    cam = sb.camera(400, 300, 500.0)
-    lids = sb.pack(0.15, 0.0, 2, 3, 0.075, 0.033, 0.3)
-    scene = sb.Scene(boxes=[sb.BoxTop(-0.2, 0.0, 0.3, 0.25, 0.3)], discs=lids, camera_height_m=1.8)
-    cap = sb.render(scene, cam, depth_noise_m=0.0, seed=seed)
-    truth = sb.label_image(scene, cam)
-    depth = cap.points[..., 2].astype(np.float64)
-    if slope_deg:
-        for k, d in enumerate(lids):
-            on = truth == k + 2
-            depth[on] += np.tan(np.radians(slope_deg)) * (cap.points[..., 1][on] - d.y)
-    noise = cv2.GaussianBlur(np.random.default_rng(seed).normal(size=depth.shape), (0, 0), max(corr_px, 1e-3))
-    depth += noise_m * noise / noise.std()
-    rays = cap.points / cap.points[..., 2:3]
-    cap = Capture(intensity=cap.intensity, points=(rays * depth[..., None]).astype(np.float32), camera=cam)
-    labels = np.where(truth == 0, 99, truth).astype(np.int32)  # the floor: one region too
-    return cap, Regions.from_labels(labels, cap), list(range(2, 2 + len(lids)))
-
-
 def _tops(cap, regions, ids, k):
     cls = AreaCircle(AreaCircle.Params(product_slope_noise_k=k)).classify(cap, regions)
     by_id = dict(zip(map(int, cls.regions.ids), cls.labels, strict=True))
@@ -669,7 +647,7 @@ def test_lids_tilted_by_stereo_noise_alone_are_product_tops():
     degrees; their heights spread no more than the carton's noise, so they still count as level."""
     found_off, found_on = [], []
     for seed in range(3):
-        cap, regions, lids = _lids_and_a_carton(0.015, 2.0, seed)
+        cap, regions, lids = sb.lids_and_a_carton(0.015, 2.0, seed)
         found_off.append(_tops(cap, regions, lids, 0.0))
         found_on.append(_tops(cap, regions, lids, 2.0))
     assert sum(found_on) >= 17 and sum(found_on) > sum(found_off)
@@ -677,7 +655,7 @@ def test_lids_tilted_by_stereo_noise_alone_are_product_tops():
 
 def test_sloped_fragments_seen_precisely_stay_noise():
     """Shoulder-like fragments sloping 40 deg under 0.5 mm of noise: their slope is measured."""
-    cap, regions, lids = _lids_and_a_carton(0.0005, 0.0, 0, slope_deg=40.0)
+    cap, regions, lids = sb.lids_and_a_carton(0.0005, 0.0, 0, slope_deg=40.0)
     assert _tops(cap, regions, lids, 2.0) == 0
-    cap, regions, lids = _lids_and_a_carton(0.0005, 0.0, 0)
+    cap, regions, lids = sb.lids_and_a_carton(0.0005, 0.0, 0)
     assert _tops(cap, regions, lids, 2.0) == 6  # level ones, the same sensor
