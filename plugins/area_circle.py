@@ -823,15 +823,18 @@ def part_rectangles(regions: Regions, i: int, pix: np.ndarray, part: np.ndarray,
                                  p.rect_min_fill) for j in range(1, k + 1)]
 
 
-_NOISE_FACE_PX = 2000
+_NOISE_FACE_PX = 500
 """Pixels (evenly strided) of each large face that measure the sensor's noise."""
+_NOISE_REGION_PX = 1000
+"""Pixels (evenly strided) of each small region whose height spread is measured."""
 
 
 def noise_level(capture: Capture, regions: Regions, select: np.ndarray, faces: np.ndarray, up: np.ndarray,
                 k: float) -> np.ndarray:
     """(N,) bool: the regions ``select`` whose heights along ``up`` spread less than ``k`` times
     the sensor's noise, the median scatter of the large ``faces`` about their own planes
-    (:func:`framework.region_planes.plane_spreads`; at most ~2000 evenly strided pixels each).
+    (:func:`framework.region_planes.plane_spreads`; at most ~500 evenly strided pixels of each face
+    and ~1000 of each region).
     All False when no face gives a noise."""
     out = np.zeros(len(regions), dtype=bool)
     sel, big = np.flatnonzero(select), np.flatnonzero(faces)
@@ -845,6 +848,7 @@ def noise_level(capture: Capture, regions: Regions, select: np.ndarray, faces: n
         return out
     noise = float(np.nanmedian(scatter))
     runs = [regions.pixels(int(rid)) for rid in regions.ids[sel]]
+    runs = [r[::max(1, r.size // _NOISE_REGION_PX)] for r in runs]
     spread, _ = plane_spreads(pts, np.concatenate(runs), np.array([r.size for r in runs]), up)
     out[sel] = np.nan_to_num(spread, nan=np.inf) < k * noise
     return out
