@@ -153,18 +153,27 @@ def normal_planes_from_points(points: np.ndarray, valid: np.ndarray, ksize: int 
     return nx, ny, nz
 
 
-def pixel_area_m2(points: np.ndarray, fx: float, fy: float) -> np.ndarray:
+def pixel_area_m2(points: np.ndarray, fx: float, fy: float, z_filled: np.ndarray | None = None) -> np.ndarray:
     """Projected metric area of each pixel: ``z^2 / (fx fy)`` square metres, the area a pixel
     covers on a plane facing the camera at depth z. Tilt is corrected per region (from the
     region's mean normal) rather than per pixel, where normals are unreliable at edges.
+
+    ``z_filled``: the z plane of :func:`filled_planes` (0 at invalid pixels, where a valid z is
+    finite and positive), if already computed: the same values in two array passes instead of
+    five.
 
     Returns
     -------
     (H, W) float32 square metres; 0 at invalid pixels.
     """
+    scale = np.float32(1.0 / (fx * fy))
+    if z_filled is not None:
+        area = z_filled * z_filled
+        area *= scale
+        return area
     z = points[..., 2]
     area = z * z
-    area *= np.float32(1.0 / (fx * fy))
+    area *= scale
     return np.where(np.isfinite(area) & (z > 0), area, np.float32(0.0))
 
 

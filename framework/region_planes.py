@@ -19,36 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-MAD_TO_SIGMA = 1.4826
-"""Median absolute deviation to standard deviation, for normal noise."""
-
-
-def segment_medians(values: np.ndarray, seg: np.ndarray, counts: np.ndarray) -> np.ndarray:
-    """Median of ``values`` per segment (``np.median``'s: the mean of the middle two when even).
-
-    Parameters
-    ----------
-    values : (M,) float64.
-    seg : (M,) int segment of each value, non-decreasing, segments ``0..K-1``.
-    counts : (K,) number of values of each segment (``np.bincount(seg, minlength=K)``).
-
-    Returns
-    -------
-    (K,) float64; NaN for empty segments.
-    """
-    if values.size == 0:
-        return np.full(counts.size, np.nan)
-    # one sort of a single key (segment, then value): segments are offset by more than the
-    # values' range, which float64 keeps to ~1e-12 of it for thousands of segments
-    lo_v = float(values.min())
-    span = float(values.max()) - lo_v
-    key = seg * (2.0 * span + 1.0) + (values - lo_v)
-    ranked = values[np.argsort(key)]
-    start = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-    top = values.size - 1
-    lo = ranked[np.minimum(start + np.maximum(counts - 1, 0) // 2, top)]
-    hi = ranked[np.minimum(start + counts // 2, top)]
-    return np.where(counts > 0, 0.5 * (lo + hi), np.nan)
+from framework.robust import MAD_TO_SIGMA, segment_medians
 
 
 def pca_planes(pts: np.ndarray, seg: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -82,10 +53,47 @@ def pca_planes(pts: np.ndarray, seg: np.ndarray, k: int) -> tuple[np.ndarray, np
     return cen, normal
 
 
+def _gathered(points: np.ndarray, idx: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M, 3) float64 points of the regions and the (M,) region of each."""
+    seg = np.repeat(np.arange(counts.size), counts)
+    return np.take(points, idx, axis=0).astype(np.float64), seg
+
+
+def _spread(values: np.ndarray, seg: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """1.4826 x the median absolute deviation of ``values`` per segment; NaN below 3 values."""
+    spread = MAD_TO_SIGMA * segment_medians(np.abs(values - segment_medians(values, seg, counts)[seg]), seg, counts)
+    spread[counts < 3] = np.nan
+    return spread
+
+
+def height_spreads(points: np.ndarray, idx: np.ndarray, counts: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Per region, the robust spread of its points' heights along ``up`` (arguments as
+    :func:`plane_spreads`): (K,) float64 metres, NaN for regions of fewer than 3 pixels."""
+    counts = counts.astype(np.int64)
+    if counts.size == 0 or idx.size == 0:
+        return np.full(counts.size, np.nan)
+    pts, seg = _gathered(points, idx, counts)
+    return _spread(pts @ np.asarray(up, dtype=np.float64), seg, counts)
+
+
+def plane_scatters(points: np.ndarray, idx: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per region, the robust spread of its points' distances from its own least-squares plane
+    (arguments as :func:`plane_spreads`): (K,) float64 metres, NaN for regions of fewer than 3
+    pixels. On a planar face, the sensor's noise."""
+    counts = counts.astype(np.int64)
+    k = int(counts.size)
+    if k == 0 or idx.size == 0:
+        return np.full(k, np.nan)
+    pts, seg = _gathered(points, idx, counts)
+    cen, normal = pca_planes(pts, seg, k)
+    return _spread(np.einsum("ij,ij->i", pts - cen[seg], normal[seg]), seg, counts)
+
+
 def plane_spreads(points: np.ndarray, idx: np.ndarray, counts: np.ndarray, up: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Per region, the robust spread (1.4826 x the median absolute deviation) of its points'
-    heights along ``up``, and of their distances from the region's own least-squares plane.
+    heights along ``up`` (:func:`height_spreads`), and of their distances from the region's own
+    least-squares plane (:func:`plane_scatters`).
 
     On a level surface the two are alike whatever the noise; on a surface sloping by more than
     its noise the heights spread further. The second is the sensor's noise on a planar face.
@@ -101,19 +109,4 @@ def plane_spreads(points: np.ndarray, idx: np.ndarray, counts: np.ndarray, up: n
     -------
     height_spread, plane_spread : (K,) float64 metres; NaN for regions of fewer than 3 pixels.
     """
-    k = int(counts.size)
-    counts = counts.astype(np.int64)
-    if k == 0 or idx.size == 0:
-        return np.full(k, np.nan), np.full(k, np.nan)
-    seg = np.repeat(np.arange(k), counts)
-    pts = np.take(points, idx, axis=0).astype(np.float64)
-    height = pts @ np.asarray(up, dtype=np.float64)
-    cen, normal = pca_planes(pts, seg, k)
-    dist = np.einsum("ij,ij->i", pts - cen[seg], normal[seg])
-    few = counts < 3
-    out = []
-    for v in (height, dist):
-        spread = MAD_TO_SIGMA * segment_medians(np.abs(v - segment_medians(v, seg, counts)[seg]), seg, counts)
-        spread[few] = np.nan
-        out.append(spread)
-    return out[0], out[1]
+    return height_spreads(points, idx, counts, up), plane_scatters(points, idx, counts)

@@ -98,12 +98,7 @@ class Capture:
     def pixel_area_m2(self) -> np.ndarray:
         """(H, W) float32 projected metric area of each pixel, ``z^2 / (fx fy)`` (0 where
         invalid); region areas correct it for the region's tilt."""
-        # from the z plane with 0 at invalid pixels (contiguous, where a valid z is finite and
-        # positive): the same values as geometry.pixel_area_m2 in two passes instead of five
-        z = self.filled_planes[2]
-        area = z * z
-        area *= np.float32(1.0 / (self.camera.fx * self.camera.fy))
-        return area
+        return geometry.pixel_area_m2(self.points, self.camera.fx, self.camera.fy, z_filled=self.filled_planes[2])
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -50,7 +50,8 @@ from pydantic import Field, model_validator
 
 from framework.geometry import masked_box_filter, scene_up
 from framework.hookspecs import hookimpl
-from framework.region_planes import plane_spreads
+from framework.region_planes import height_spreads, plane_scatters
+from framework.robust import MAD_TO_SIGMA, segment_medians
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Camera, Capture, Classification, Regions
 from plugins.carton_seams import SeamRule, split_at_seams, split_pixels
@@ -536,8 +537,9 @@ def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, s
         own = [o[::max(1, o.size // 400)] for o in own]
         seg = np.repeat(decide, [o.size for o in own])
         dist = _plane_heights(capture.points.reshape(-1, 3), np.concatenate(own), seg, cen, nrm)
-        med = _segment_medians(dist, seg, n)
-        sigma = 1.4826 * _segment_medians(np.abs(dist - med[seg]), seg, n)
+        counts = np.bincount(seg, minlength=n)
+        med = segment_medians(dist, seg, counts)
+        sigma = MAD_TO_SIGMA * segment_medians(np.abs(dist - med[seg]), seg, counts)
         noise = noise_k * sigma
         step = np.where(noise > step, noise, step)
     out[decide] = np.bincount(pos, weights=height > step[pos], minlength=n)[decide] / count[decide]
@@ -562,29 +564,6 @@ def _plane_heights(points: np.ndarray, idx: np.ndarray, pos: np.ndarray, cen: np
     pts = np.take(points, idx, axis=0).astype(np.float64).T
     c, n = np.take(cen, pos, axis=0).T, np.take(nrm, pos, axis=0).T
     return (pts[0] - c[0]) * n[0] + (pts[1] - c[1]) * n[1] + (pts[2] - c[2]) * n[2]
-
-
-def _segment_medians(values: np.ndarray, seg: np.ndarray, n: int) -> np.ndarray:
-    """Median of ``values`` per segment (as ``np.median``: the mean of the middle two when even).
-
-    Parameters
-    ----------
-    values : (M,) float64.
-    seg : (M,) int segment of each value, non-decreasing (segments are contiguous).
-    n : number of segments.
-
-    Returns
-    -------
-    (n,) float64; NaN for empty segments.
-    """
-    count = np.bincount(seg, minlength=n)
-    start = np.concatenate([[0], np.cumsum(count)[:-1]])
-    grid = np.full((n, max(1, int(count.max(initial=0)))), np.inf)
-    grid[seg, np.arange(values.size) - start[seg]] = values
-    grid.sort(axis=1)
-    rows = np.arange(n)
-    med = 0.5 * (grid[rows, np.maximum(count - 1, 0) // 2] + grid[rows, count // 2 - (count == 0)])
-    return np.where(count > 0, med, np.nan)
 
 
 @functools.lru_cache(maxsize=64)
@@ -833,7 +812,7 @@ def noise_level(capture: Capture, regions: Regions, select: np.ndarray, faces: n
                 k: float) -> np.ndarray:
     """(N,) bool: the regions ``select`` whose heights along ``up`` spread less than ``k`` times
     the sensor's noise, the median scatter of the large ``faces`` about their own planes
-    (:func:`framework.region_planes.plane_spreads`; at most ~500 evenly strided pixels of each face
+    (:mod:`framework.region_planes`; at most ~500 evenly strided pixels of each face
     and ~1000 of each region).
     All False when no face gives a noise."""
     out = np.zeros(len(regions), dtype=bool)
@@ -843,13 +822,13 @@ def noise_level(capture: Capture, regions: Regions, select: np.ndarray, faces: n
     pts = capture.points.reshape(-1, 3)
     faces_px = [regions.pixels(int(rid)) for rid in regions.ids[big]]
     faces_px = [r[::max(1, r.size // _NOISE_FACE_PX)] for r in faces_px]
-    _, scatter = plane_spreads(pts, np.concatenate(faces_px), np.array([r.size for r in faces_px]), up)
+    scatter = plane_scatters(pts, np.concatenate(faces_px), np.array([r.size for r in faces_px]))
     if not np.isfinite(scatter).any():
         return out
     noise = float(np.nanmedian(scatter))
     runs = [regions.pixels(int(rid)) for rid in regions.ids[sel]]
     runs = [r[::max(1, r.size // _NOISE_REGION_PX)] for r in runs]
-    spread, _ = plane_spreads(pts, np.concatenate(runs), np.array([r.size for r in runs]), up)
+    spread = height_spreads(pts, np.concatenate(runs), np.array([r.size for r in runs]), up)
     out[sel] = np.nan_to_num(spread, nan=np.inf) < k * noise
     return out
 

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from framework.robust import sorted_row_medians
 from framework.types import Capture, Regions
 
 _SCHARR_STEP = 32.0  # Scharr 3x3 response to a unit intensity step per pixel
@@ -279,10 +280,8 @@ def _equal_cuts_all(frac: np.ndarray, size: np.ndarray, k: int, extent: float, c
 def _row_medians(values: np.ndarray, n: np.ndarray) -> np.ndarray:
     """``np.median`` of the first ``n[r]`` (>= 1) entries of each row of ``values`` (R, S), exactly
     (the middle value, or the mean of the middle two)."""
-    rows = np.arange(values.shape[0])
-    ranked = np.sort(np.where(np.arange(values.shape[1])[None, :] < n[:, None], values, np.inf), axis=1)
-    upper = ranked[rows, n // 2]
-    return np.where(n % 2 == 1, upper, (ranked[rows, np.maximum(n // 2 - 1, 0)] + upper) / 2)
+    first = np.arange(values.shape[1])[None, :] < n[:, None]
+    return sorted_row_medians(np.sort(np.where(first, values, np.inf), axis=1), n)
 
 
 def _round_in_place(x: np.ndarray) -> np.ndarray:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from framework.robust import segment_medians
 from plugins.pack_rows import lattice_angle, rows_along
 
 _BAND_REL = 0.125
@@ -56,14 +57,9 @@ def line_medians(ft: np.ndarray, fw: np.ndarray, fh: np.ndarray, lines: np.ndarr
     k = np.clip(np.searchsorted(0.5 * (lines[:-1] + lines[1:]), ft), 0, n_lines - 1)  # nearest line
     j = np.floor((fw - w0) / bin_w).astype(np.int64)
     ok = (np.abs(ft - lines[k]) <= band) & (j >= 0) & (j < n_bins)
-    key = k[ok] * n_bins + j[ok]
-    h = fh[ok]
-    order = np.lexsort((h, key))
-    key, h = key[order], h[order]
-    groups, starts, counts = np.unique(key, return_index=True, return_counts=True)
+    groups, group, counts = np.unique(k[ok] * n_bins + j[ok], return_inverse=True, return_counts=True)
     full = counts >= _MIN_BIN_SAMPLES
-    g, st, n = groups[full], starts[full], counts[full]
-    out[g] = 0.5 * (h[st + (n - 1) // 2] + h[st + n // 2])  # the median of each sorted group
+    out[groups[full]] = segment_medians(fh[ok].astype(np.float64), group, counts)[full]
     return out.reshape(n_lines, n_bins)
 
 

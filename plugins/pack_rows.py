@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from framework.robust import MAD_TO_SIGMA, sorted_row_medians
+
 _AXIS_TOL_DEG = 20.0
 """Edges within this angle of a lattice axis are that axis's edges."""
 _ROW_BREAK = 0.5
@@ -69,11 +71,7 @@ def _spread(values: np.ndarray, ref: float) -> float:
 def _masked_medians(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """``np.median(values[row])`` for every row of the (R, E) bool ``mask`` (rows with at least
     one True), exactly: the middle value, or the mean of the middle two."""
-    n = mask.sum(axis=1)
-    ranked = np.sort(np.where(mask, values, np.inf), axis=1)
-    rows = np.arange(mask.shape[0])
-    upper = ranked[rows, n // 2]
-    return np.where(n % 2 == 1, upper, (ranked[rows, np.maximum(n // 2 - 1, 0)] + upper) / 2)
+    return sorted_row_medians(np.sort(np.where(mask, values, np.inf), axis=1), mask.sum(axis=1))
 
 
 def _excess_rows(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float
@@ -81,7 +79,7 @@ def _excess_rows(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: fl
     """:func:`_excess` for every row of the (R, E) bool masks ``cross`` and ``other`` at once
     (each row with at least one crossing and one other edge)."""
     ref = _masked_medians(values, other)
-    spread = 1.4826 * _masked_medians(np.abs(values[None, :] - ref[:, None]), other)
+    spread = MAD_TO_SIGMA * _masked_medians(np.abs(values[None, :] - ref[:, None]), other)
     sigma = np.maximum(spread, _MIN_SIGMA_M)
     excess = _masked_medians(values, cross) - ref  # the median: one noisy edge is no gap
     n_c, n_o = cross.sum(axis=1), other.sum(axis=1)
