@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from concurrent.futures import Future
 
 import cv2
 import numpy as np
@@ -50,13 +51,14 @@ from pydantic import Field, model_validator
 
 from framework.geometry import masked_box_filter, scene_up
 from framework.hookspecs import hookimpl
+from framework.parallel import background
 from framework.region_planes import height_spreads, plane_scatters
 from framework.robust import MAD_TO_SIGMA, segment_medians
 from framework.stages import CLASSIFIER, Stage, StageParams
 from framework.types import Camera, Capture, Classification, Regions
 from plugins.carton_seams import SeamRule, split_at_seams, split_pixels
 from plugins.circle_evidence import circle_evidence, hole_filled, outline_distance
-from plugins.intensity_tops import IntensityCircleRule, intensity_circles
+from plugins.intensity_tops import CircleSearch, IntensityCircleRule, accept_circles, circle_search
 from plugins.touching_discs import DiscRule, disc_parts, touching_discs
 
 BOX, PRODUCT_TOP, NOISE, SUPPORT = "box", "product_top", "noise", "support"
@@ -260,13 +262,48 @@ class AreaCircle(Stage):
                                DiscRule())
         return None if discs is None else discs + np.array([a0, b0, 0.0])
 
+    def _intensity_rule(self) -> IntensityCircleRule:
+        p = self.params
+        return IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
+                                   max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m),
+                                   min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band)
+
+    def _start_intensity_search(self, capture: Capture, regions: Regions, support: np.ndarray,
+                                roi: tuple[int, int, int, int], f: float
+                                ) -> Future[tuple[CircleSearch | None, np.ndarray]]:
+        """The intensity-circle search (:func:`plugins.intensity_tops.circle_search`) started on
+        the helper thread as soon as support and box-sized regions are known, so that it runs
+        while the product tops and the seams are found; None when there is nothing to search.
+
+        It covers every pixel of no region or of a region that is neither support nor box-sized.
+        With fragments absorbed (``intensity_absorb_fragments``) that is what the search covers
+        in the end (the noise, the unassigned pixels and the product tops) unless a box-sized
+        region was split into product tops; :meth:`_add_intensity_tops` reuses its circles only
+        when its input is the same."""
+        searched = np.ones(int(regions.ids.max(initial=0)) + 1, bool)
+        searched[regions.ids[support | (regions.area_m2 >= self.params.box_min_area_m2)]] = False
+        searched = np.take(searched, regions.labels)
+        rule = self._intensity_rule()
+
+        def search() -> tuple[CircleSearch | None, np.ndarray]:
+            early = circle_search(capture, searched, f, rule, roi)
+            return early, (np.zeros((0, 3)) if early is None else early.run())
+
+        return background(search)
+
     def _add_intensity_tops(self, capture: Capture, regions: Regions, new_labels: np.ndarray, labels: list[str],
                             circles: np.ndarray, split_ids: list[int], next_id: int, f: float,
-                            seen_extra: list[tuple[int, tuple[float, float, float]]]) -> tuple[list[int], int]:
+                            seen_extra: list[tuple[int, tuple[float, float, float]]],
+                            seams: np.ndarray | None = None,
+                            early: tuple[CircleSearch | None, np.ndarray] | None = None) -> tuple[list[int], int]:
         """Product tops found as circles in the intensity image over noise and unassigned pixels
         (:func:`plugins.intensity_tops.intensity_circles`): each becomes a new region in
         ``new_labels`` (in place) with label ``product_top``; returns the updated changed-ids
-        list and next free id, and appends ``(label position, circle)`` to ``seen_extra``."""
+        list and next free id, and appends ``(label position, circle)`` to ``seen_extra``.
+
+        ``seams`` (flat pixel indices) are the seams of split regions: no top fits in one, so the
+        search skips them. ``early`` is the search :meth:`_start_intensity_search` ran and its
+        circles, reused when its input equals this search's."""
         p = self.params
         # 1 unassigned, 2 support, 3 box or other surface, 4 product top, 5 noise
         ids = list(regions.ids) + [r for r in split_ids if r >= int(regions.ids.max()) + 1]
@@ -276,21 +313,27 @@ class AreaCircle(Stage):
             code[int(rid)] = {NOISE: 5, SUPPORT: 2, PRODUCT_TOP: 4}.get(lab, 3)
         code[0] = 1
         cls_img = np.take(code, new_labels)  # (a gather: 1.7x faster than code[new_labels])
-        load = cls_img >= 3  # the pallet's load: where new tops can be (not the floor's dropouts)
-        if not load.any():
+        roi = _bounding_window(cls_img >= 3)  # the pallet's load: where new tops can be (not the floor's dropouts)
+        if roi is None:
             return split_ids, next_id
-        rows, cols = np.nonzero(load.any(axis=1))[0], np.nonzero(load.any(axis=0))[0]
-        rule = IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
-                                   max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m),
-                                   min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band)
-        roi = (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+        rule = self._intensity_rule()
         flat = new_labels.reshape(-1)
         known = circles[np.isfinite(circles[:, 2])]
         free = (cls_img == 1) | (cls_img == 5)
         fragments = np.where(cls_img == 4, new_labels, 0) if p.intensity_absorb_fragments else None
+        searched = free if fragments is None else free | (fragments > 0)
+        if seams is not None and seams.size:
+            searched.reshape(-1)[seams] = False
+        search = circle_search(capture, searched, f, rule, roi)
+        if search is None:
+            found = np.zeros((0, 3))
+        elif early is not None and search.same_input(early[0]):
+            found = early[1]  # (the same input: the same circles)
+        else:
+            found = search.run()
         position = {int(rid): k for k, rid in enumerate(ids)}
-        for u, v, r, pix in intensity_circles(capture, free, (cls_img == 2) | (cls_img == 4), known, f, rule, roi,
-                                              fragments):
+        for u, v, r, pix in accept_circles(capture, found, free, (cls_img == 2) | (cls_img == 4), known, f, rule,
+                                           fragments):
             pix = pix[flat[pix] >= 0]
             if pix.size == 0:
                 continue
@@ -329,6 +372,14 @@ class AreaCircle(Stage):
             small = regions.area_m2 < p.box_min_area_m2
             level |= noise_level(capture, regions, ~level & small, ~small, up, p.product_slope_noise_k)
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
+        # the pallet's load as segmented (an early guess of the window the intensity search covers)
+        load_roi = None
+        if p.intensity_circles and n:
+            in_load = np.ones(int(regions.ids.max()) + 1, bool)
+            in_load[regions.ids[support]] = in_load[0] = False
+            load_roi = _bounding_window(np.take(in_load, regions.labels))
+        search = self._start_intensity_search(capture, regions, support, load_roi, f) \
+            if load_roi is not None and p.intensity_absorb_fragments else None
         seam_parts: list[int] = []
         product_parts: list[int] = []
         seen_in_part = np.zeros(n, dtype=bool)  # product tops whose circle was found across dropouts
@@ -398,11 +449,13 @@ class AreaCircle(Stage):
         splits = [(i, seam_rule, BOX) for i in seam_parts] + [(i, product_rule, PRODUCT_TOP) for i in product_parts]
         known = KnownTops.of(regions, np.array([lab == PRODUCT_TOP for lab in labels[:n]], dtype=bool))
         beside_later: list[int] = []  # boxes no seam split: carton products beside tops? (after the splits)
+        seams: list[np.ndarray] = [np.zeros(0, np.int64)]  # pixels of the seams split regions were cut along
 
         def write(i: int, pix: np.ndarray, part: np.ndarray, part_labels: list[str]) -> None:
             nonlocal next_id, circles, higher
             k_parts = int(part.max())
             next_id = _write_parts(new_labels, pix, part, k_parts, next_id, split_ids, int(regions.ids[i]))
+            seams.append(pix[part == 0])
             labels.extend(part_labels)
             circles = np.vstack([circles, np.full((k_parts, 3), np.nan)])
             higher = np.append(higher, np.full(k_parts, higher[i]))
@@ -434,13 +487,15 @@ class AreaCircle(Stage):
             pix = regions.pixels(int(regions.ids[i]))
             part = disc_parts(pix, regions.labels.shape[1], discs, self._edge_tol_px(regions, i, f))
             next_id = _write_parts(new_labels, pix, part, len(discs), next_id, split_ids, int(regions.ids[i]))
+            seams.append(pix[part == 0])
             labels.extend([PRODUCT_TOP] * len(discs))
             circles = np.vstack([circles, discs])
             higher = np.append(higher, np.full(len(discs), higher[i]))
         seen_extra: list[int] = []  # positions (in labels) of tops found in the intensity image
-        if p.intensity_circles and n:
+        if load_roi is not None:
             split_ids, next_id = self._add_intensity_tops(capture, regions, new_labels, labels, circles, split_ids,
-                                                          next_id, f, seen_extra)
+                                                          next_id, f, seen_extra, np.concatenate(seams),
+                                                          search.result() if search is not None else None)
             circles = np.vstack([circles, np.full((len(labels) - len(circles), 3), np.nan)])
             higher = np.append(higher, np.full(len(labels) - len(higher), np.nan))
             for k, circle in seen_extra:
@@ -464,6 +519,14 @@ class AreaCircle(Stage):
                    "area_m2": refined.area_m2,
                    "border_higher_frac": higher[idx] if idx.size else np.zeros(0)}
         return Classification(regions=refined, labels=out_labels, details=details)
+
+
+def _bounding_window(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """``(u0, v0, u1, v1)`` bounding the true pixels of ``mask`` (exclusive ends), or None."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if not rows.size:
+        return None
+    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
 
 
 def _write_parts(new_labels: np.ndarray, pix: np.ndarray, part: np.ndarray, k_parts: int, next_id: int,

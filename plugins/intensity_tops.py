@@ -63,7 +63,8 @@ class IntensityCircleRule:
 def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, known: np.ndarray, f: float,
                       rule: IntensityCircleRule, roi: tuple[int, int, int, int] | None = None,
                       fragments: np.ndarray | None = None) -> list[tuple[float, float, float, np.ndarray]]:
-    """Circles of product tops the depth sensor barely saw.
+    """Circles of product tops the depth sensor barely saw: :func:`search_circles` over the free
+    pixels (and the fragments), then :func:`accept_circles`.
 
     Parameters
     ----------
@@ -84,33 +85,78 @@ def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, kno
     -------
     [(u, v, r_px, pixels)] with ``pixels`` the flat indices of the circle's free valid pixels.
     """
-    valid = capture.valid
-    z = capture.points[..., 2]
-    zs = z[free & valid]
+    searched = free if fragments is None else free | (fragments > 0)
+    found = search_circles(capture, searched, f, rule, roi)
+    return accept_circles(capture, found, free, taken, known, f, rule, fragments)
+
+
+@dataclass(frozen=True)
+class CircleSearch:
+    """One Hough search's input: the blurred 8-bit window of the intensity image (blank away from
+    the searched pixels), its top-left pixel and the radius range in pixels. Two searches with
+    equal inputs find the same circles (:meth:`same_input`), so one started early can be reused."""
+
+    image8: np.ndarray
+    origin: tuple[int, int]
+    radius_px: tuple[int, int]
+    min_perfectness: float
+
+    def same_input(self, other: CircleSearch | None) -> bool:
+        return (other is not None and self.origin == other.origin and self.radius_px == other.radius_px
+                and self.min_perfectness == other.min_perfectness and np.array_equal(self.image8, other.image8))
+
+    def run(self) -> np.ndarray:
+        """(K, 3) u, v, r_px of the circles found (OpenCV's ``HOUGH_GRADIENT_ALT``), image pixels."""
+        r_lo, r_hi = self.radius_px
+        found = cv2.HoughCircles(self.image8, cv2.HOUGH_GRADIENT_ALT, dp=1.5, minDist=2.0 * r_lo,
+                                 param1=_CANNY_HIGH, param2=self.min_perfectness, minRadius=r_lo, maxRadius=r_hi)
+        if found is None:
+            return np.zeros((0, 3))
+        return np.asarray(found, np.float64).reshape(-1, 3) + np.array([*self.origin, 0.0])
+
+
+def circle_search(capture: Capture, searched: np.ndarray, f: float, rule: IntensityCircleRule,
+                  roi: tuple[int, int, int, int] | None = None) -> CircleSearch | None:
+    """The search for circles in the intensity image over the pixels ``searched`` (and one pixel
+    around them; the rest is blanked), within ``roi`` grown by the largest radius. The radius
+    range is ``rule``'s, converted to pixels at the 2nd and 98th percentile depths of the searched
+    valid pixels; None when there are fewer than 50 of them or the range is empty."""
+    zs = capture.points[..., 2][searched & capture.valid]
     if zs.size < 50:
-        return []
+        return None
     z_lo, z_hi = (float(x) for x in np.percentile(zs, [2, 98]))
-    h, w = free.shape
+    h, w = searched.shape
     if not (np.isfinite(z_lo) and np.isfinite(z_hi) and z_lo > 0):
-        return []
+        return None
     r_lo = max(3.0, np.floor(rule.min_radius_m * f / z_hi))
     r_hi = min(np.ceil(rule.max_radius_m * f / z_lo), max(h, w) / 2.0)  # radii beyond the image: none
     if not r_hi > r_lo:
-        return []
+        return None
     r_lo, r_hi = int(r_lo), int(r_hi)
     u0, v0, u1, v1 = roi if roi is not None else (0, 0, w, h)
     u0, v0, u1, v1 = max(0, u0 - r_hi), max(0, v0 - r_hi), min(w, u1 + r_hi), min(h, v1 + r_hi)
     window = (slice(v0, v1), slice(u0, u1))
-    searched = free if fragments is None else free | (fragments > 0)
-    near_free = cv2.dilate(searched[window].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    image = np.where(near_free, capture.intensity[window], 0.0)
-    image8 = np.clip(image * 255.0, 0, 255).astype(np.uint8)
-    found = cv2.HoughCircles(cv2.GaussianBlur(image8, (5, 5), 1.0), cv2.HOUGH_GRADIENT_ALT, dp=1.5,
-                             minDist=2.0 * r_lo, param1=_CANNY_HIGH, param2=rule.min_perfectness,
-                             minRadius=r_lo, maxRadius=r_hi)
-    if found is None:
-        return []
-    found = np.asarray(found).reshape(-1, 3) + np.array([u0, v0, 0.0])
+    near = cv2.dilate(searched[window].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    image = np.where(near, capture.intensity[window], 0.0)
+    image8 = cv2.GaussianBlur(np.clip(image * 255.0, 0, 255).astype(np.uint8), (5, 5), 1.0)
+    return CircleSearch(image8, (u0, v0), (r_lo, r_hi), float(rule.min_perfectness))
+
+
+def search_circles(capture: Capture, searched: np.ndarray, f: float, rule: IntensityCircleRule,
+                   roi: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """(K, 3) u, v, r_px of the circles :func:`circle_search` finds."""
+    search = circle_search(capture, searched, f, rule, roi)
+    return np.zeros((0, 3)) if search is None else search.run()
+
+
+def accept_circles(capture: Capture, found: np.ndarray, free: np.ndarray, taken: np.ndarray, known: np.ndarray,
+                   f: float, rule: IntensityCircleRule, fragments: np.ndarray | None = None
+                   ) -> list[tuple[float, float, float, np.ndarray]]:
+    """The circles ``found`` ((K, 3) u, v, r_px, from :func:`search_circles`) that are product
+    tops; parameters and result as :func:`intensity_circles`."""
+    valid = capture.valid
+    z = capture.points[..., 2]
+    h, w = free.shape
     if fragments is not None:  # pixel count per fragment id (ids > 0; counting only their pixels is 3x faster)
         flat_frag = fragments.ravel()
         frag_sizes = np.bincount(flat_frag[flat_frag > 0])

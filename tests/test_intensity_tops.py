@@ -3,13 +3,14 @@ pixels valid) are found as circles in the intensity image; texture without circl
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 import scene_builder as sb
 
 from framework.types import Capture, Regions
 from plugins.area_circle import AreaCircle
-from plugins.intensity_tops import IntensityCircleRule, intensity_circles
+from plugins.intensity_tops import CircleSearch, IntensityCircleRule, circle_search, intensity_circles, search_circles
 
 CAM = sb.camera(560, 440, 2000.0)  # 1.4 mm/px at 2.8 m
 F = 2000.0
@@ -168,3 +169,70 @@ def test_a_top_concentric_with_the_circle_is_not_absorbed(offset_px, n_found):
     flat = fragments.ravel()
     for _, _, _, pix in found:
         assert np.unique(flat[pix][flat[pix] > 0]).size == 1  # its own piece, whole
+
+
+def test_a_search_is_the_same_input_only_when_window_radii_and_mask_agree():
+    cap, truth, _ = _black_caps()
+    free = truth > 0
+    search = circle_search(cap, free, F, RULE)
+    assert search is not None and search.same_input(circle_search(cap, free.copy(), F, RULE))
+    found = search.run()
+    assert np.array_equal(found, search_circles(cap, free, F, RULE)) and len(found) >= 6
+    seam = free.copy()
+    seam[:, 279:282] = False  # a seam cut across the searched pixels (wider than the blank margin)
+    assert not search.same_input(circle_search(cap, seam, F, RULE))
+    assert not search.same_input(circle_search(cap, free, F, RULE, roi=(100, 100, 400, 300)))
+    assert not search.same_input(None)
+
+
+def _classify_both_ways(cap: Capture, regions: Regions, params: AreaCircle.Params, monkeypatch):
+    """The classification with the intensity search started early, how often its circles were
+    reused, and the classification with the search run only at the end."""
+    seen: list[bool] = []
+    same = CircleSearch.same_input
+    monkeypatch.setattr(CircleSearch, "same_input", lambda self, other: seen.append(same(self, other)) or seen[-1])
+    early = AreaCircle(params).classify(cap, regions)
+    monkeypatch.setattr(AreaCircle, "_start_intensity_search", lambda self, *a: None)
+    late = AreaCircle(params).classify(cap, regions)
+    return early, seen, late
+
+
+def _same_classification(a, b) -> None:
+    assert a.labels == b.labels
+    assert np.array_equal(a.regions.ids, b.regions.ids) and np.array_equal(a.regions.labels, b.regions.labels)
+    assert np.allclose(a.regions.centroid, b.regions.centroid, equal_nan=True)
+
+
+def test_the_early_search_is_reused_and_changes_nothing(monkeypatch):
+    """The black caps over their shoulders: nothing is split or cut to a circle, so the search
+    started on the helper thread before the product tops were found has the final input; its
+    circles are reused."""
+    cap, truth, caps = _black_caps()
+    labels = np.where(truth == 1, 1, np.where(truth == 0, 2, 0)).astype(np.int32)  # shoulders, floor
+    labels[(truth >= 2) & cap.valid] = 3  # the caps' few valid pixels: one noise fragment
+    regions = Regions.from_labels(labels, cap)
+    params = AreaCircle.Params(intensity_circles=True, intensity_absorb_fragments=True)
+    early, seen, late = _classify_both_ways(cap, regions, params, monkeypatch)
+    assert seen == [True]
+    assert early.labels.count("product_top") == 6
+    _same_classification(early, late)
+
+
+def test_a_box_split_into_product_tops_makes_the_search_run_again(monkeypatch):
+    """Six touching paper-roll tops segmented as one box-sized region, which the touching-disc
+    rule splits into product tops: the final search covers them, the early one did not, so the
+    early circles are not reused and the result is the same as with the search run only at the end."""
+    d = 0.11
+    rolls = [sb.Disc((j - 1) * d, (i - 0.5) * d, d / 2, 0.3, albedo=0.8, inner_radius_m=0.02)
+             for i in range(2) for j in range(3)]
+    scene = sb.Scene(discs=rolls)
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)
+    near = cv2.dilate((truth > 0).astype(np.uint8), np.ones((41, 41), np.uint8)) > 0
+    labels = np.where(truth > 0, 1, np.where(near, 0, 2)).astype(np.int32)  # the floor near them: no region
+    regions = Regions.from_labels(labels, cap)
+    params = AreaCircle.Params(intensity_circles=True, intensity_absorb_fragments=True, touching_discs=True)
+    early, seen, late = _classify_both_ways(cap, regions, params, monkeypatch)
+    assert seen == [False]
+    assert early.labels.count("product_top") == 6
+    _same_classification(early, late)
