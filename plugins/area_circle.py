@@ -1070,11 +1070,12 @@ def find_circle(regions: Regions, rid: int, radius_px: tuple[float, float], tol_
     if found is None:
         return None
     outline, outline_dist = found
-    candidates = hough_candidates(filled, radius_px)
-    lsq = fit_circle_lsq(outline.astype(np.float64))
-    if lsq is not None:
-        candidates.append(lsq)
-    circle = first_supported(candidates, filled, outline_dist, radius_px, tol_px, min_edge_support, min_coverage)
+    circle = first_supported(hough_candidates(filled, radius_px), filled, outline_dist, radius_px, tol_px,
+                             min_edge_support, min_coverage)
+    if circle is None:  # the least-squares circle through the outline is the last candidate
+        lsq = fit_circle_lsq(outline.astype(np.float64))
+        circle = None if lsq is None else first_supported([lsq], filled, outline_dist, radius_px, tol_px,
+                                                          min_edge_support, min_coverage)
     return None if circle is None else (circle[0] + a0, circle[1] + b0, circle[2])
 
 
