@@ -44,6 +44,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 from concurrent.futures import Future
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -269,25 +270,31 @@ class AreaCircle(Stage):
                                    min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band)
 
     def _start_intensity_search(self, capture: Capture, regions: Regions, support: np.ndarray,
-                                roi: tuple[int, int, int, int], f: float
-                                ) -> Future[tuple[CircleSearch | None, np.ndarray]]:
+                                f: float) -> Future[_EarlySearch] | None:
         """The intensity-circle search (:func:`plugins.intensity_tops.circle_search`) started on
         the helper thread as soon as support and box-sized regions are known, so that it runs
-        while the product tops and the seams are found; None when there is nothing to search.
+        while the product tops and the seams are found; None when there is no load to search.
 
-        It covers every pixel of no region or of a region that is neither support nor box-sized.
+        It covers every pixel of no region or of a region that is neither support nor box-sized,
+        within the bounding box of the regions that are not support (the load as segmented).
         With fragments absorbed (``intensity_absorb_fragments``) that is what the search covers
-        in the end (the noise, the unassigned pixels and the product tops) unless a box-sized
-        region was split into product tops; :meth:`_add_intensity_tops` reuses its circles only
-        when its input is the same."""
-        searched = np.ones(int(regions.ids.max(initial=0)) + 1, bool)
-        searched[regions.ids[support | (regions.area_m2 >= self.params.box_min_area_m2)]] = False
-        searched = np.take(searched, regions.labels)
+        in the end (the noise, the unassigned pixels and the product tops) unless a region was
+        split or a product top cut to its circle at the load's edge; :meth:`_add_intensity_tops`
+        reuses its circles only when its input is the same."""
+        code = np.full(int(regions.ids.max(initial=0)) + 1, 1, np.int8)  # 0 none, 1 searched, 2 box-sized, 3 support
+        code[regions.ids[regions.area_m2 >= self.params.box_min_area_m2]] = 2
+        code[regions.ids[support]] = 3
+        code[0] = 0
+        cls_img = np.take(code, regions.labels)
+        roi = _bounding_window((cls_img == 1) | (cls_img == 2))
+        if roi is None:
+            return None
+        searched = cls_img <= 1
         rule = self._intensity_rule()
 
-        def search() -> tuple[CircleSearch | None, np.ndarray]:
+        def search() -> _EarlySearch:
             early = circle_search(capture, searched, f, rule, roi)
-            return early, (np.zeros((0, 3)) if early is None else early.run())
+            return _EarlySearch(searched, roi, early, np.zeros((0, 3)) if early is None else early.run())
 
         return background(search)
 
@@ -295,7 +302,7 @@ class AreaCircle(Stage):
                             circles: np.ndarray, split_ids: list[int], next_id: int, f: float,
                             seen_extra: list[tuple[int, tuple[float, float, float]]],
                             seams: np.ndarray | None = None,
-                            early: tuple[CircleSearch | None, np.ndarray] | None = None) -> tuple[list[int], int]:
+                            early: _EarlySearch | None = None) -> tuple[list[int], int]:
         """Product tops found as circles in the intensity image over noise and unassigned pixels
         (:func:`plugins.intensity_tops.intensity_circles`): each becomes a new region in
         ``new_labels`` (in place) with label ``product_top``; returns the updated changed-ids
@@ -324,13 +331,16 @@ class AreaCircle(Stage):
         searched = free if fragments is None else free | (fragments > 0)
         if seams is not None and seams.size:
             searched.reshape(-1)[seams] = False
-        search = circle_search(capture, searched, f, rule, roi)
-        if search is None:
-            found = np.zeros((0, 3))
-        elif early is not None and search.same_input(early[0]):
-            found = early[1]  # (the same input: the same circles)
+        if early is not None and early.roi == roi and np.array_equal(early.searched, searched):
+            found = early.found  # the same pixels searched in the same window: the same circles
         else:
-            found = search.run()
+            search = circle_search(capture, searched, f, rule, roi)
+            if search is None:
+                found = np.zeros((0, 3))
+            elif early is not None and search.same_input(early.search):
+                found = early.found  # (the same input: the same circles)
+            else:
+                found = search.run()
         position = {int(rid): k for k, rid in enumerate(ids)}
         for u, v, r, pix in accept_circles(capture, found, free, (cls_img == 2) | (cls_img == 4), known, f, rule,
                                            fragments):
@@ -372,14 +382,8 @@ class AreaCircle(Stage):
             small = regions.area_m2 < p.box_min_area_m2
             level |= noise_level(capture, regions, ~level & small, ~small, up, p.product_slope_noise_k)
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
-        # the pallet's load as segmented (an early guess of the window the intensity search covers)
-        load_roi = None
-        if p.intensity_circles and n:
-            in_load = np.ones(int(regions.ids.max()) + 1, bool)
-            in_load[regions.ids[support]] = in_load[0] = False
-            load_roi = _bounding_window(np.take(in_load, regions.labels))
-        search = self._start_intensity_search(capture, regions, support, load_roi, f) \
-            if load_roi is not None and p.intensity_absorb_fragments else None
+        search = self._start_intensity_search(capture, regions, support, f) \
+            if p.intensity_circles and p.intensity_absorb_fragments and n else None
         seam_parts: list[int] = []
         product_parts: list[int] = []
         seen_in_part = np.zeros(n, dtype=bool)  # product tops whose circle was found across dropouts
@@ -492,7 +496,7 @@ class AreaCircle(Stage):
             circles = np.vstack([circles, discs])
             higher = np.append(higher, np.full(len(discs), higher[i]))
         seen_extra: list[int] = []  # positions (in labels) of tops found in the intensity image
-        if load_roi is not None:
+        if p.intensity_circles and n:
             split_ids, next_id = self._add_intensity_tops(capture, regions, new_labels, labels, circles, split_ids,
                                                           next_id, f, seen_extra, np.concatenate(seams),
                                                           search.result() if search is not None else None)
@@ -519,6 +523,15 @@ class AreaCircle(Stage):
                    "area_m2": refined.area_m2,
                    "border_higher_frac": higher[idx] if idx.size else np.zeros(0)}
         return Classification(regions=refined, labels=out_labels, details=details)
+
+
+class _EarlySearch(NamedTuple):
+    """An intensity-circle search run ahead: the pixels searched, the window, its input and circles."""
+
+    searched: np.ndarray
+    roi: tuple[int, int, int, int]
+    search: CircleSearch | None
+    found: np.ndarray
 
 
 def _bounding_window(mask: np.ndarray) -> tuple[int, int, int, int] | None:

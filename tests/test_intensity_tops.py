@@ -186,15 +186,17 @@ def test_a_search_is_the_same_input_only_when_window_radii_and_mask_agree():
 
 
 def _classify_both_ways(cap: Capture, regions: Regions, params: AreaCircle.Params, monkeypatch):
-    """The classification with the intensity search started early, how often its circles were
-    reused, and the classification with the search run only at the end."""
-    seen: list[bool] = []
-    same = CircleSearch.same_input
-    monkeypatch.setattr(CircleSearch, "same_input", lambda self, other: seen.append(same(self, other)) or seen[-1])
+    """The classification with the intensity search started early, how many Hough searches it
+    ran (1: the early one's circles were reused), and the classification with the search run
+    only at the end."""
+    runs: list[int] = []
+    run = CircleSearch.run
+    monkeypatch.setattr(CircleSearch, "run", lambda self: runs.append(1) or run(self))
     early = AreaCircle(params).classify(cap, regions)
+    n_searches = len(runs)
     monkeypatch.setattr(AreaCircle, "_start_intensity_search", lambda self, *a: None)
     late = AreaCircle(params).classify(cap, regions)
-    return early, seen, late
+    return early, n_searches, late
 
 
 def _same_classification(a, b) -> None:
@@ -212,8 +214,8 @@ def test_the_early_search_is_reused_and_changes_nothing(monkeypatch):
     labels[(truth >= 2) & cap.valid] = 3  # the caps' few valid pixels: one noise fragment
     regions = Regions.from_labels(labels, cap)
     params = AreaCircle.Params(intensity_circles=True, intensity_absorb_fragments=True)
-    early, seen, late = _classify_both_ways(cap, regions, params, monkeypatch)
-    assert seen == [True]
+    early, n_searches, late = _classify_both_ways(cap, regions, params, monkeypatch)
+    assert n_searches == 1
     assert early.labels.count("product_top") == 6
     _same_classification(early, late)
 
@@ -232,7 +234,7 @@ def test_a_box_split_into_product_tops_makes_the_search_run_again(monkeypatch):
     labels = np.where(truth > 0, 1, np.where(near, 0, 2)).astype(np.int32)  # the floor near them: no region
     regions = Regions.from_labels(labels, cap)
     params = AreaCircle.Params(intensity_circles=True, intensity_absorb_fragments=True, touching_discs=True)
-    early, seen, late = _classify_both_ways(cap, regions, params, monkeypatch)
-    assert seen == [False]
+    early, n_searches, late = _classify_both_ways(cap, regions, params, monkeypatch)
+    assert n_searches == 2
     assert early.labels.count("product_top") == 6
     _same_classification(early, late)
