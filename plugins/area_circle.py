@@ -597,9 +597,26 @@ def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, s
         return out, low
     f = float(np.sqrt(capture.camera.fx * capture.camera.fy))
     r_px = np.maximum(1, np.rint(ring_m * f / cen[sel, 2])).astype(np.int64)
-    parts = [_rings(regions, capture.valid, sel[r_px == r], int(r)) for r in np.unique(r_px)]
-    pos = np.concatenate([p for p, _ in parts])
-    height = _plane_heights(capture.points.reshape(-1, 3), np.concatenate([s for _, s in parts]), pos, cen, nrm)
+    points = capture.points.reshape(-1, 3)
+
+    def ring_heights(part: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Region position and height above its region's plane of every ring pixel of ``part``."""
+        if not part.size:
+            return np.zeros(0, np.int64), np.zeros(0)
+        rings = [_rings(regions, capture.valid, part[radii == r], int(r)) for r in np.unique(radii)]
+        pos = np.concatenate([p for p, _ in rings])
+        return pos, _plane_heights(points, np.concatenate([s for _, s in rings]), pos, cen, nrm)
+
+    # each region's ring is its own (tiles do not touch), so the regions are split into two halves
+    # of about equal crop area, one measured on the helper thread (mostly OpenCV and numpy)
+    bb = regions.bbox[sel].astype(np.int64)
+    crop_area = (bb[:, 2] - bb[:, 0] + 1 + 2 * r_px) * (bb[:, 3] - bb[:, 1] + 1 + 2 * r_px)
+    helper = np.zeros(sel.size, bool)
+    helper[np.argsort(-crop_area, kind="stable")[1::2]] = True
+    other = background(lambda: ring_heights(sel[helper], r_px[helper]))
+    pos, height = ring_heights(sel[~helper], r_px[~helper])
+    pos_other, height_other = other.result()
+    pos, height = np.concatenate([pos, pos_other]), np.concatenate([height, height_other])
     count = np.bincount(pos, minlength=n)
     decide = np.flatnonzero(fine & (count >= min_ring_px))
     if not decide.size:
