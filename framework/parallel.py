@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TypeVar
+from typing import Any, TypeVar
 
 T = TypeVar("T")
+A = TypeVar("A")
 
 _lock = threading.Lock()
 _pool: ThreadPoolExecutor | None = None
@@ -47,3 +48,37 @@ def background(fn: Callable[[], T]) -> Future[T]:
             _pool_pid = os.getpid()
         pool = _pool
     return pool.submit(fn)
+
+
+def shared_map(fn: Callable[[A], T], items: Sequence[A]) -> list[T]:
+    """``[fn(x) for x in items]``, with the helper thread taking items too once it is free (it may
+    still be busy with work started before): both threads take the next item from one queue, so
+    the main thread never waits for more than the item the helper is on. ``fn`` must be safe to
+    run on two threads at once; the results are in ``items``' order, exceptions re-raised."""
+    n = len(items)
+    out: list[Any] = [None] * n
+    errors: list[BaseException] = []
+    lock = threading.Lock()
+    taken = [0]
+
+    def drain() -> None:
+        while True:
+            with lock:
+                k = taken[0]
+                if k >= n or errors:
+                    return
+                taken[0] = k + 1
+            try:
+                out[k] = fn(items[k])
+            except BaseException as exc:  # handed to the caller below
+                with lock:
+                    errors.append(exc)
+                return
+
+    helper = background(drain) if _enabled and n > 1 else None
+    drain()
+    if helper is not None and not helper.cancel():  # (not started yet: nothing to wait for)
+        helper.result()
+    if errors:
+        raise errors[0]
+    return out

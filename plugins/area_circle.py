@@ -52,7 +52,7 @@ from pydantic import Field, model_validator
 
 from framework.geometry import masked_box_filter, scene_up
 from framework.hookspecs import hookimpl
-from framework.parallel import background
+from framework.parallel import background, shared_map
 from framework.region_planes import height_spreads, plane_scatters
 from framework.robust import MAD_TO_SIGMA, segment_medians
 from framework.stages import CLASSIFIER, Stage, StageParams
@@ -263,6 +263,10 @@ class AreaCircle(Stage):
                                DiscRule())
         return None if discs is None else discs + np.array([a0, b0, 0.0])
 
+    def _radius_px(self, z: float, f: float) -> tuple[float, float]:
+        """The product-top radius range in pixels at depth ``z`` (focal length ``f`` pixels)."""
+        return self.params.circle_min_radius_m * f / z, self.params.circle_max_radius_m * f / z
+
     def _intensity_rule(self) -> IntensityCircleRule:
         p = self.params
         return IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
@@ -415,7 +419,7 @@ class AreaCircle(Stage):
                 z = float(regions.centroid[i, 2])
                 if not np.isfinite(z) or z <= 0:
                     continue
-                rng = (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z)
+                rng = self._radius_px(z, f)
                 tol_px = self._edge_tol_px(regions, i, f)
                 circ = find_circle(regions, int(regions.ids[i]), rng, tol_px,
                                    p.circle_min_edge_support, p.circle_min_coverage) if stands_out[i] else None
@@ -465,13 +469,18 @@ class AreaCircle(Stage):
             higher = np.append(higher, np.full(k_parts, higher[i]))
             known.add(capture, regions.labels.shape[1], pix, part, [lab == PRODUCT_TOP for lab in part_labels])
 
-        for i, rule, part_label in splits:
+        def seam_split(task: tuple[int, SeamRule, str]
+                       ) -> tuple[tuple[np.ndarray, np.ndarray] | None, list[str] | None]:
+            i, rule, part_label = task
             parts = split_at_seams(capture, regions, int(regions.ids[i]), rule, f)
-            part_labels: list[str] | None = None  # per part, when the parts differ
             if parts is not None and part_label == BOX and p.box_product_lattice:
                 fine = product_lattice(capture, regions, i, parts, lattice_rule, f, p)
                 if fine is not None:  # the "cartons" are blocks of a lattice of carton products
-                    parts, part_labels = fine[:2], fine[2]
+                    return fine[:2], fine[2]
+            return parts, None  # (part labels per part only when the parts differ)
+
+        # the splits are searched on both threads (pure), then written in order
+        for (i, _, part_label), (parts, part_labels) in zip(splits, shared_map(seam_split, splits), strict=True):
             if parts is None:
                 if part_label == BOX and p.box_product_split:
                     beside_later.append(i)

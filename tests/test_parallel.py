@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import threading
+import time
 
 import pytest
 
@@ -46,3 +47,44 @@ def test_a_forked_child_gets_its_own_helper_thread():
     proc.join(timeout=30)
     assert proc.exitcode == 0
     assert queue.get(timeout=5) == "child ran"
+
+
+def test_shared_map_keeps_the_order_and_both_threads_take_items():
+    def slow_square(x: int) -> tuple[int, int]:
+        time.sleep(0.002)  # (long enough for the helper to take some items)
+        return x * x, threading.get_ident()
+
+    items = list(range(40))
+    for enabled in (True, False):
+        par.set_enabled(enabled)
+        try:
+            out = par.shared_map(slow_square, items)
+            assert [v for v, _ in out] == [x * x for x in items]
+            threads = {t for _, t in out}
+            assert len(threads) == (2 if enabled else 1)
+        finally:
+            par.set_enabled(True)
+    assert par.shared_map(slow_square, []) == []
+
+
+def test_shared_map_raises_an_items_error_and_waits_for_a_busy_helper():
+    gate = threading.Event()
+    busy = par.background(lambda: gate.wait(5))  # the helper is busy: the main thread takes every item
+    ran: list[int] = []
+
+    def record(x: int) -> int:
+        ran.append(x)
+        if x == 3:
+            gate.set()
+        return x
+
+    assert par.shared_map(record, [1, 2, 3, 4]) == [1, 2, 3, 4]
+    assert busy.result(timeout=10)
+
+    def fail(x: int) -> int:
+        if x == 2:
+            raise ValueError("item 2")
+        return x
+
+    with pytest.raises(ValueError, match="item 2"):
+        par.shared_map(fail, [0, 1, 2, 3, 4, 5])
