@@ -22,6 +22,7 @@ _lock = threading.Lock()
 _pool: ThreadPoolExecutor | None = None
 _pool_pid = -1
 _enabled = os.environ.get("DEPAL_THREADS", "2") != "1"
+_THREAD_PREFIX = "depal-helper"
 
 
 def set_enabled(enabled: bool) -> None:
@@ -32,10 +33,11 @@ def set_enabled(enabled: bool) -> None:
 
 
 def background(fn: Callable[[], T]) -> Future[T]:
-    """Start ``fn()`` on the helper thread (or run it now when disabled); ``.result()`` waits
-    for it and re-raises its exception."""
+    """Start ``fn()`` on the helper thread (or run it now when disabled, or when called on the
+    helper thread itself, which would otherwise wait for itself); ``.result()`` waits for it and
+    re-raises its exception."""
     global _pool, _pool_pid
-    if not _enabled:
+    if not _enabled or threading.current_thread().name.startswith(_THREAD_PREFIX):
         fut: Future[T] = Future()
         try:
             fut.set_result(fn())
@@ -44,7 +46,7 @@ def background(fn: Callable[[], T]) -> Future[T]:
         return fut
     with _lock:
         if _pool is None or _pool_pid != os.getpid():
-            _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="depal-helper")
+            _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=_THREAD_PREFIX)
             _pool_pid = os.getpid()
         pool = _pool
     return pool.submit(fn)

@@ -88,3 +88,11 @@ def test_shared_map_raises_an_items_error_and_waits_for_a_busy_helper():
 
     with pytest.raises(ValueError, match="item 2"):
         par.shared_map(fail, [0, 1, 2, 3, 4, 5])
+
+
+def test_work_started_on_the_helper_thread_runs_inline_there():
+    """A helper task that uses the helper itself (a stage run inside another's background work)
+    must not wait for itself."""
+    outer = par.background(lambda: par.background(lambda: 6 * 7).result(timeout=5))
+    assert outer.result(timeout=10) == 42
+    assert par.background(lambda: par.shared_map(lambda x: x + 1, [1, 2, 3])).result(timeout=10) == [2, 3, 4]
