@@ -253,14 +253,12 @@ class AreaCircle(Stage):
 
     def _touching_discs(self, regions: Regions, i: int, f: float) -> np.ndarray | None:
         """(K, 3) u, v, r_px (image) of the equal touching product tops region ``i`` is made of, or None."""
-        p = self.params
         z = float(regions.centroid[i, 2])
         if not np.isfinite(z) or z <= 0:
             return None
         tol = self._edge_tol_px(regions, i, f)
         mask, filled, a0, b0 = _filled_crop(regions, int(regions.ids[i]), max(3, int(np.ceil(tol)) + 2))
-        discs = touching_discs(mask, filled, (p.circle_min_radius_m * f / z, p.circle_max_radius_m * f / z), tol,
-                               DiscRule())
+        discs = touching_discs(mask, filled, self._radius_px(z, f), tol, DiscRule())
         return None if discs is None else discs + np.array([a0, b0, 0.0])
 
     def _radius_px(self, z: float, f: float) -> tuple[float, float]:

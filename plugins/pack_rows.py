@@ -65,7 +65,7 @@ def rows_along(t: np.ndarray, spacing: float) -> np.ndarray:
 
 def _spread(values: np.ndarray, ref: float) -> float:
     """Robust standard deviation of ``values`` about ``ref`` (1.4826 MAD), at least ``_MIN_SIGMA_M``."""
-    return max(1.4826 * float(np.median(np.abs(values - ref))), _MIN_SIGMA_M)
+    return max(MAD_TO_SIGMA * float(np.median(np.abs(values - ref))), _MIN_SIGMA_M)
 
 
 def _masked_medians(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -76,8 +76,10 @@ def _masked_medians(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 def _excess_rows(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float
                  ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_excess` for every row of the (R, E) bool masks ``cross`` and ``other`` at once
-    (each row with at least one crossing and one other edge)."""
+    """Per row of the (R, E) bool masks ``cross`` and ``other`` (each row with at least one
+    crossing and one other edge): the median excess of ``values[cross]`` over ``values[other]``
+    (0 unless nearly all crossing edges agree in sign), and the excess it needs: at least
+    ``minimum`` and ``z`` standard errors of the difference of the two medians."""
     ref = _masked_medians(values, other)
     spread = MAD_TO_SIGMA * _masked_medians(np.abs(values[None, :] - ref[:, None]), other)
     sigma = np.maximum(spread, _MIN_SIGMA_M)

@@ -73,6 +73,7 @@ from pydantic import Field
 from framework.geometry import scene_up
 from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
+from framework.robust import MAD_TO_SIGMA
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
 from plugins.film_valleys import film_valley_split
@@ -485,7 +486,7 @@ class SurfaceGraphGrouper(Stage):
             for nodes, plane_n in layers:
                 along = centres[nodes] @ plane_n
                 level = float(np.median(along))
-                if 1.4826 * float(np.median(np.abs(along - level))) > p.centres_noise_m:
+                if MAD_TO_SIGMA * float(np.median(np.abs(along - level))) > p.centres_noise_m:
                     centres[nodes] *= (level / along)[:, None]
             lengths = np.linalg.norm(centres[pairs[:, 1]] - centres[pairs[:, 0]], axis=1)
         members: dict[int, np.ndarray] = {}
@@ -733,7 +734,7 @@ class SurfaceGraphGrouper(Stage):
             local = np.full(len(centres), -1, dtype=np.int64)
             local[split.nodes] = np.arange(len(split.nodes))
             along = regions.centroid[pos].astype(np.float64) @ plane_n  # as measured (centres_on_plane moves them)
-            noise = 1.4826 * float(np.median(np.abs(along - np.median(along))))  # the tops' depth noise
+            noise = MAD_TO_SIGMA * float(np.median(np.abs(along - np.median(along))))  # the tops' depth noise
             min_drop = max(p.film_valley_min_drop_m, p.film_valley_noise_k * noise)
             parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts[film] - origin) @ basis,
                                       height[film], min_drop, p.lattice_min_side,

@@ -51,6 +51,7 @@ from pydantic import Field
 from framework import geometry
 from framework.hookspecs import hookimpl
 from framework.parallel import background
+from framework.robust import MAD_TO_SIGMA
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
 
@@ -370,7 +371,7 @@ def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float
     values, mask : (H, W) arrays.
     """
     sample = np.abs(values[::stride, ::stride][mask[::stride, ::stride]])
-    return 1.4826 * float(np.median(sample)) if sample.size else 0.0
+    return MAD_TO_SIGMA * float(np.median(sample)) if sample.size else 0.0
 
 
 def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
