@@ -143,6 +143,36 @@ class Regions:
             area = np.zeros(0)
         return cls._assemble(lab, ids, count, area, cen, normal, order, starts, ends, debug)
 
+    @classmethod
+    def from_components(cls, components: np.ndarray, capture: Capture, min_area_m2: float,
+                        debug: Mapping[str, np.ndarray] | None = None) -> Regions:
+        """:meth:`from_labels` of a component image whose pieces smaller than ``min_area_m2``
+        (their pixels' projected area, not tilt-corrected) are dropped, the others numbered
+        1..N in the order of their component numbers. The one pixel sort serves both the area
+        test and the stats, so this costs no more than :meth:`from_labels` alone."""
+        lab = _checked_labels(components, capture)
+        order, starts, ends, ids = _sort_by_label(lab.ravel())
+        count = (ends - starts).astype(np.int64)
+        projected = _segment_sums(capture.pixel_area_m2.reshape(-1), order, starts)
+        keep = projected >= min_area_m2
+        if not keep.all():
+            order = order[np.repeat(keep, count)]
+            count, projected = count[keep], projected[keep]
+            ends = np.cumsum(count).astype(np.int64)
+            starts = ends - count
+        numbered = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+        if not keep.all() or not np.array_equal(ids, numbered):
+            lut = np.zeros(int(ids.max(initial=0)) + 1, np.int32)
+            lut[ids[keep]] = numbered
+            lab = np.take(lut, lab)
+        ids = numbered
+        if ids.size:
+            cen, normal, area = _region_stats(capture, order, starts, count, projected)
+        else:
+            cen = normal = np.zeros((0, 3))
+            area = np.zeros(0)
+        return cls._assemble(lab, ids, count, area, cen, normal, order, starts, ends, debug)
+
     def relabelled(self, labels: np.ndarray, capture: Capture, changed: np.ndarray) -> Regions:
         """Regions of a label image that differs from this one only inside the regions
         ``changed`` (ids; e.g. product tops cut to their circle or merged): the other regions'
@@ -234,7 +264,10 @@ def _checked_labels(labels: np.ndarray, capture: Capture) -> np.ndarray:
     labels = np.asarray(labels)
     if labels.shape != capture.valid.shape:
         raise ValueError(f"label image has shape {labels.shape}, capture is {capture.valid.shape}")
-    lab = np.where(capture.valid, labels, 0).astype(np.int32, copy=False)
+    if labels.dtype == np.int32 and labels.ndim == 2 and labels.size and labels.flags.c_contiguous:
+        lab = cv2.copyTo(labels, np.ascontiguousarray(capture.valid).view(np.uint8))  # new, 0 where invalid
+    else:
+        lab = np.where(capture.valid, labels, 0).astype(np.int32, copy=False)
     if lab.size and lab.min() < 0:
         raise ValueError("labels must be >= 0 (0 = no region)")
     return lab
@@ -340,16 +373,22 @@ _BACKGROUND_MIN_PIXELS = 200_000
 """Region stats over more pixels than this sum the normals on the helper thread."""
 
 
-def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray,
-                  count: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _segment_sums(values: np.ndarray, idx: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """float64 sums of ``values`` (first axis: flat pixels) gathered at ``idx``, per segment."""
+    return np.add.reduceat(np.take(values, idx, axis=0), starts, axis=0, dtype=np.float64)
+
+
+def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray, count: np.ndarray,
+                  projected: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centroid, mean normal and tilt-corrected metric area per region.
 
     ``idx`` holds flat pixel indices grouped by region (each region's pixels in memory order),
     region ``i`` being ``idx[starts[i]:starts[i] + count[i]]``. Values are gathered once per
-    per-pixel map and summed per segment in float64.
+    per-pixel map and summed per segment in float64; ``projected`` is the regions' summed pixel
+    area if already known.
     """
     def sums(values: np.ndarray) -> np.ndarray:
-        return np.add.reduceat(np.take(values, idx, axis=0), starts, axis=0, dtype=np.float64)
+        return _segment_sums(values, idx, starts)
 
     normals = capture.normals.reshape(-1, 3)
 
@@ -363,7 +402,9 @@ def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray,
     nsum = pending.result() if pending is not None else normal_sums()
     with np.errstate(invalid="ignore", divide="ignore"):
         normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
-    area = sums(capture.pixel_area_m2.reshape(-1)) * geometry.tilt_factor(normal, cen)
+    if projected is None:
+        projected = sums(capture.pixel_area_m2.reshape(-1))
+    area = projected * geometry.tilt_factor(normal, cen)
     return cen, normal, area
 
 

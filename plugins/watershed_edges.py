@@ -138,17 +138,19 @@ class WatershedEdges(Stage):
         fp = pixel_footprint_m(capture.points, capture.valid, capture.camera.fx, capture.camera.fy)
         factor = working_stride(fp, p.work_pixel_m)
         if factor == 1:
-            labels, debug = self._segment(capture, fp)
-            return Regions.from_labels(labels, capture, debug=debug)
+            pieces, debug = self._segment(capture, fp)
+            return Regions.from_components(pieces, capture, p.min_region_area_m2, debug=debug)
         small = subsample_capture(capture, factor)
-        labels, debug = self._segment(small, fp * factor)
+        pieces, debug = self._segment(small, fp * factor)
+        labels = drop_small_pieces(pieces, small.pixel_area_m2, p.min_region_area_m2)
         labels = upsample_labels(labels, factor, capture, small, p.depth_step_m)
         h, w = capture.shape
         debug = {k: np.repeat(np.repeat(a, factor, 0), factor, 1)[:h, :w] for k, a in debug.items()}
         return Regions.from_labels(labels, capture, debug=debug)
 
     def _segment(self, capture: Capture, fp: float) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """Label image and debug maps of ``capture`` whose pixels span ``fp`` metres."""
+        """Watershed basins cut at depth steps (:func:`basin_pieces`, before the area filter) and
+        debug maps of ``capture`` whose pixels span ``fp`` metres."""
         p = self.params
         valid = capture.valid
         limit_px = 2 * max(capture.shape) + 1  # a wider box window sees no more pixels
@@ -199,8 +201,7 @@ class WatershedEdges(Stage):
         markers = interior_markers(v_seed, seg_valid & ~step, p.marker_edge_max,
                                    metres_to_px(p.marker_min_radius_m, fp, limit_px))
         labels = watershed_labels(v, markers, seg_valid, step)
-        labels = split_and_filter(labels, seg_valid & ~step, capture.pixel_area_m2, p.min_region_area_m2)
-        return labels, {"edge": v, "l": l, "c": c}
+        return basin_pieces(labels, seg_valid & ~step), {"edge": v, "l": l, "c": c}
 
 
 def working_stride(footprint_m: float, work_pixel_m: float) -> int:
@@ -755,10 +756,8 @@ def watershed_labels(v: np.ndarray, markers: np.ndarray, valid: np.ndarray,
 
 def split_and_filter(labels: np.ndarray, allowed: np.ndarray, pixel_area_m2: np.ndarray,
                      min_area_m2: float) -> np.ndarray:
-    """Split basins into 4-connected pieces of allowed pixels; drop pieces below a metric area.
-
-    Watershed basins are separated by boundary pixels, so 4-connected components of the
-    labelled, allowed pixels are the basins cut along every depth step.
+    """Split basins into 4-connected pieces of allowed pixels; drop pieces below a metric area
+    (:func:`basin_pieces`, then :func:`drop_small_pieces`).
 
     Parameters
     ----------
@@ -771,16 +770,29 @@ def split_and_filter(labels: np.ndarray, allowed: np.ndarray, pixel_area_m2: np.
     -------
     (H, W) int32 labels numbered 1..N (0 = no region).
     """
+    return drop_small_pieces(basin_pieces(labels, allowed), pixel_area_m2, min_area_m2)
+
+
+def basin_pieces(labels: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+    """(H, W) int32 4-connected pieces (1..K, 0 = none) of the labelled, allowed pixels.
+
+    Watershed basins are separated by boundary pixels, so these pieces are the basins cut along
+    every depth step (``allowed``: valid and not on a step).
+    """
     keep = np.logical_and(labels > 0, allowed).view(np.uint8)
-    n, comp = cv2.connectedComponents(keep, connectivity=4, ltype=cv2.CV_32S)
-    area = np.bincount(comp.ravel(), weights=pixel_area_m2.ravel(), minlength=n)
+    return cv2.connectedComponents(keep, connectivity=4, ltype=cv2.CV_32S)[1]
+
+
+def drop_small_pieces(pieces: np.ndarray, pixel_area_m2: np.ndarray, min_area_m2: float) -> np.ndarray:
+    """``pieces`` without those whose pixels' summed ``pixel_area_m2`` is below ``min_area_m2``,
+    the others numbered 1..N in order (what :meth:`Regions.from_components` keeps)."""
+    n = int(pieces.max(initial=0)) + 1
+    area = np.bincount(pieces.ravel(), weights=pixel_area_m2.ravel(), minlength=n)
     ok = area >= min_area_m2
     ok[0] = False
-    if ok[1:].all():
-        return comp  # every piece is kept: the numbering is already 1..N
     lut = np.zeros(n, np.int32)
     lut[ok] = np.arange(1, int(ok.sum()) + 1, dtype=np.int32)
-    return np.take(lut, comp)
+    return np.take(lut, pieces)
 
 
 @hookimpl

@@ -98,3 +98,29 @@ def test_with_stats_keeps_the_pixel_sort_and_refuses_other_fields():
     np.testing.assert_array_equal(moved.area_m2, regions.area_m2)
     with pytest.raises(ValueError, match="labels"):
         regions.with_stats(labels=lab)
+
+
+@pytest.mark.parametrize("min_area_m2", [0.0, 2e-4, 0.05, 10.0])
+def test_regions_from_components_equal_the_area_filter_then_from_labels(min_area_m2):
+    """The fused area filter keeps, numbers and describes exactly the regions that the
+    watershed's separate filter followed by ``from_labels`` gives."""
+    from plugins.watershed_edges import drop_small_pieces
+    cap, truth = _scene()
+    pieces = truth.copy()
+    pieces[pieces == 3] = 7       # id gaps
+    pieces[200:203, 20:23] = 5    # a tiny piece
+    pieces[100:104, 50:60] = 6    # a piece of invalid pixels only (the dropout)
+    kept = drop_small_pieces(pieces, cap.pixel_area_m2, min_area_m2)
+    kept = np.unique(np.where(cap.valid, kept, 0), return_inverse=True)[1].reshape(kept.shape).astype(np.int32)
+    ref = Regions.from_labels(kept, cap)  # (numbered 1..N over the regions with valid pixels)
+    got = Regions.from_components(pieces, cap, min_area_m2)
+    kept = (ref.ids.size, got.ids.size)
+    assert kept[0] == kept[1]
+    assert np.array_equal(got.ids, np.arange(1, kept[1] + 1))
+    np.testing.assert_array_equal(got.labels, ref.labels)
+    for name in ("pixel_count", "area_m2", "centroid", "normal", "bbox"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(ref, name), err_msg=name)
+    for rid in got.ids:
+        np.testing.assert_array_equal(got.pixels(int(rid)), ref.pixels(int(rid)))
+    if min_area_m2 == 2e-4:
+        assert 0 < kept[1] < len(np.unique(truth)) + 1  # the tiny piece went, the others stayed
