@@ -390,15 +390,24 @@ def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray, count: 
     def sums(values: np.ndarray) -> np.ndarray:
         return _segment_sums(values, idx, starts)
 
-    normals = capture.normals.reshape(-1, 3)
+    def plane_sums(planes: tuple[np.ndarray, ...], zero_nan: bool = False) -> np.ndarray:
+        # one coordinate plane at a time: a 1-D gather is faster than one of (N, 3) rows, and
+        # each column is summed in the same order
+        columns = []
+        for plane in planes:
+            values = np.take(plane.reshape(-1), idx)
+            if zero_nan:
+                np.copyto(values, np.float32(0), where=np.isnan(values))
+            columns.append(np.add.reduceat(values, starts, dtype=np.float64))
+        return np.stack(columns, axis=1)
+
+    normal_planes = capture.normal_planes
 
     def normal_sums() -> np.ndarray:
-        nrm = np.take(normals, idx, axis=0)
-        np.copyto(nrm, np.float32(0), where=np.isnan(nrm))
-        return np.add.reduceat(nrm, starts, axis=0, dtype=np.float64)
+        return plane_sums(normal_planes, zero_nan=True)
 
     pending = background(normal_sums) if idx.size > _BACKGROUND_MIN_PIXELS else None
-    cen = sums(capture.points.reshape(-1, 3)) / count[:, None]
+    cen = plane_sums(capture.filled_planes) / count[:, None]  # (region pixels are valid: the planes hold them)
     nsum = pending.result() if pending is not None else normal_sums()
     with np.errstate(invalid="ignore", divide="ignore"):
         normal = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
