@@ -272,13 +272,14 @@ class AreaCircle(Stage):
                                    min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band)
 
     def _start_intensity_search(self, capture: Capture, regions: Regions, support: np.ndarray,
-                                f: float) -> Future[_EarlySearch] | None:
+                                f: float, roi: tuple[int, int, int, int] | None) -> Future[_EarlySearch] | None:
         """The intensity-circle search (:func:`plugins.intensity_tops.circle_search`) started on
         the helper thread as soon as support and box-sized regions are known, so that it runs
         while the product tops and the seams are found; None when there is no load to search.
 
         It covers every pixel of no region or of a region that is neither support nor box-sized,
-        within the bounding box of the regions that are not support (the load as segmented).
+        within ``roi``, the bounding box of the regions that are not support (the load as
+        segmented, :func:`load_window`).
         With fragments absorbed (``intensity_absorb_fragments``) that is what the search covers
         in the end (the noise, the unassigned pixels and the product tops) unless a region was
         split or a product top cut to its circle at the load's edge; :meth:`_add_intensity_tops`
@@ -287,11 +288,9 @@ class AreaCircle(Stage):
         code[regions.ids[regions.area_m2 >= self.params.box_min_area_m2]] = 2
         code[regions.ids[support]] = 3
         code[0] = 0
-        cls_img = np.take(code, regions.labels)
-        roi = _bounding_window((cls_img == 1) | (cls_img == 2))
         if roi is None:
             return None
-        searched = cls_img <= 1
+        searched = np.take(code, regions.labels) <= 1
         rule = self._intensity_rule()
 
         def search() -> _EarlySearch:
@@ -304,7 +303,8 @@ class AreaCircle(Stage):
                             circles: np.ndarray, split_ids: list[int], next_id: int, f: float,
                             seen_extra: list[tuple[int, tuple[float, float, float]]],
                             seams: np.ndarray | None = None,
-                            early: _EarlySearch | None = None) -> tuple[list[int], int]:
+                            early: _EarlySearch | None = None,
+                            window: tuple[int, int, int, int] | None = None) -> tuple[list[int], int]:
         """Product tops found as circles in the intensity image over noise and unassigned pixels
         (:func:`plugins.intensity_tops.intensity_circles`): each becomes a new region in
         ``new_labels`` (in place) with label ``product_top``; returns the updated changed-ids
@@ -312,7 +312,9 @@ class AreaCircle(Stage):
 
         ``seams`` (flat pixel indices) are the seams of split regions: no top fits in one, so the
         search skips them. ``early`` is the search :meth:`_start_intensity_search` ran and its
-        circles, reused when its input equals this search's."""
+        circles, reused when its input equals this search's. ``window`` is the image window
+        searched (:func:`load_window` of the regions before refinement); without it, the bounding
+        box of the regions that are not support now."""
         p = self.params
         # 1 unassigned, 2 support, 3 box or other surface, 4 product top, 5 noise
         ids = list(regions.ids) + [r for r in split_ids if r >= int(regions.ids.max()) + 1]
@@ -322,7 +324,11 @@ class AreaCircle(Stage):
             code[int(rid)] = {NOISE: 5, SUPPORT: 2, PRODUCT_TOP: 4}.get(lab, 3)
         code[0] = 1
         cls_img = np.take(code, new_labels)  # (a gather: 1.7x faster than code[new_labels])
-        roi = _bounding_window(cls_img >= 3)  # the pallet's load: where new tops can be (not the floor's dropouts)
+        # the pallet's load: where new tops can be (not the floor's dropouts). The window stays the
+        # one of the load as segmented: refining a top at the load's edge (a pixel or two) would
+        # otherwise move the Hough accumulator's grid and change circles far from it
+        load = cls_img >= 3
+        roi = _bounding_window(load) if window is None else (window if load.any() else None)
         if roi is None:
             return split_ids, next_id
         rule = self._intensity_rule()
@@ -384,7 +390,8 @@ class AreaCircle(Stage):
             small = regions.area_m2 < p.box_min_area_m2
             level |= noise_level(capture, regions, ~level & small, ~small, up, p.product_slope_noise_k)
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
-        search = self._start_intensity_search(capture, regions, support, f) \
+        window = load_window(regions, support) if p.intensity_circles and n else None
+        search = self._start_intensity_search(capture, regions, support, f, window) \
             if p.intensity_circles and p.intensity_absorb_fragments and n else None
         seam_parts: list[int] = []
         product_parts: list[int] = []
@@ -506,7 +513,8 @@ class AreaCircle(Stage):
         if p.intensity_circles and n:
             split_ids, next_id = self._add_intensity_tops(capture, regions, new_labels, labels, circles, split_ids,
                                                           next_id, f, seen_extra, np.concatenate(seams),
-                                                          search.result() if search is not None else None)
+                                                          search.result() if search is not None else None,
+                                                          window)
             circles = np.vstack([circles, np.full((len(labels) - len(circles), 3), np.nan)])
             higher = np.append(higher, np.full(len(labels) - len(higher), np.nan))
             for k, circle in seen_extra:
@@ -539,6 +547,14 @@ class _EarlySearch(NamedTuple):
     roi: tuple[int, int, int, int]
     search: CircleSearch | None
     found: np.ndarray
+
+
+def load_window(regions: Regions, support: np.ndarray) -> tuple[int, int, int, int] | None:
+    """``(u0, v0, u1, v1)`` bounding the pixels of the regions that are not ``support`` (the
+    pallet's load as segmented; exclusive ends), or None when every region is support."""
+    keep = np.zeros(int(regions.ids.max(initial=0)) + 1, bool)
+    keep[regions.ids[~np.asarray(support, bool)]] = True
+    return _bounding_window(np.take(keep, regions.labels))
 
 
 def _bounding_window(mask: np.ndarray) -> tuple[int, int, int, int] | None:

@@ -238,3 +238,37 @@ def test_a_box_split_into_product_tops_makes_the_search_run_again(monkeypatch):
     assert n_searches == 2
     assert early.labels.count("product_top") == 6
     _same_classification(early, late)
+
+
+def test_the_search_window_stays_the_load_as_segmented(monkeypatch):
+    """A lone lid at the load's left edge, segmented together with a flat tab beside it: refining
+    it to its circle narrows the load's bounding box by the tab. The search keeps the window of
+    the load as segmented (a window a few pixels narrower would move the Hough accumulator's grid),
+    so the circles searched early are reused, with the same result as a search run at the end."""
+    cap0, truth0, caps = _black_caps()
+    lid = sb.Disc(-0.2, 0.0, 0.03, HEIGHT, albedo=0.8)
+    tab = sb.BoxTop(-0.2 - 0.03 - 0.004, 0.0, 0.012, 0.01, HEIGHT, albedo=0.8)
+    shoulders = sb.BoxTop(0.0, 0.0, 3 * SPACING, 2 * SPACING, HEIGHT - 0.02, albedo=0.45)
+    scene = sb.Scene(boxes=[shoulders, tab], discs=[*caps, lid])
+    cap = sb.render(scene, CAM)
+    truth = sb.label_image(scene, CAM)  # shoulders 1, tab 2, caps 3..8, lid 9
+    points = cap.points.copy()
+    points[(truth >= 3) & (truth <= 8) & ~cap0.valid] = np.nan  # the black caps' lost depth, as in _black_caps
+    cap = Capture(intensity=cap.intensity, points=points, camera=CAM)
+    labels = np.select([truth == 1, truth == 0, (truth == 2) | (truth == 9)], [1, 2, 4], 0).astype(np.int32)
+    labels[(truth >= 3) & (truth <= 8) & cap.valid] = 3  # the caps' few valid pixels: one noise fragment
+    regions = Regions.from_labels(labels, cap)
+    windows: list[tuple[int, int, int, int]] = []
+    import plugins.area_circle as area_circle
+    search = area_circle.circle_search
+    monkeypatch.setattr(area_circle, "circle_search",
+                        lambda c, s, f, rule, roi=None: windows.append(roi) or search(c, s, f, rule, roi))
+    params = AreaCircle.Params(intensity_circles=True, intensity_absorb_fragments=True)
+    early, n_searches, late = _classify_both_ways(cap, regions, params, monkeypatch)
+    lid_top = early.regions.labels == early.regions.ids[early.labels.index("product_top")]
+    left_before, left_after = np.nonzero(labels == 4)[1].min(), np.nonzero(lid_top)[1].min()
+    assert left_after >= left_before + 3  # the tab was cut off the lid: the load is narrower now
+    assert len(set(windows)) == 1  # every search had the window of the load as segmented
+    assert n_searches == 1
+    assert early.labels.count("product_top") == 7  # the lid and the six black caps
+    _same_classification(early, late)
