@@ -371,3 +371,47 @@ def test_surface_deviation_takes_the_normal_planes_or_the_merged_normals_alike()
     from_merged = we.surface_deviation(cap.points, cap.valid, cap.normals, 1, 7, cap.filled_planes)
     np.testing.assert_array_equal(from_planes, from_merged)
     assert from_planes.max() > 0.01  # the box and disc edges are creases
+
+
+def _flood_counter(monkeypatch) -> list[int]:
+    calls: list[int] = []
+    flood = we._flood
+    monkeypatch.setattr(we, "_flood", lambda *a: calls.append(a[0].shape[0]) or flood(*a))
+    return calls
+
+
+def test_the_flood_in_two_halves_equals_one_flood_of_the_whole_image(monkeypatch):
+    """Cells of a grid, each with its own seed, walls of high edge value between them, a
+    depth-step barrier and invalid pixels: the two overlapping halves agree, and their result is
+    the labels of one flood of the whole image."""
+    rng = np.random.default_rng(3)
+    h, w = 700, 300
+    v = (0.05 * rng.random((h, w))).astype(np.float32)
+    v[::50, :] = 0.9
+    v[:, ::60] = 0.9
+    markers = np.zeros((h, w), np.int32)
+    for k, (i, j) in enumerate((i, j) for i in range(25, h, 50) for j in range(30, w, 60)):
+        markers[i - 5:i + 5, j - 5:j + 5] = k + 1
+    valid = rng.random((h, w)) > 0.02
+    barrier = np.zeros((h, w), bool)
+    barrier[340:343, 40:200] = True
+    calls = _flood_counter(monkeypatch)
+    labels = we.watershed_labels(v, markers, valid, barrier)
+    assert len(calls) == 2 and max(calls) < h  # two halves, no flood of the whole image
+    np.testing.assert_array_equal(labels, we._flood(v, markers, valid, barrier))
+    assert len(np.unique(labels[labels > 0])) == markers.max()
+
+
+def test_a_flood_reaching_across_the_cut_is_redone_on_the_whole_image(monkeypatch):
+    """One seed at the top of a featureless image: the lower half has no seed of its own, the
+    halves disagree, and the whole image is flooded once more (one region everywhere)."""
+    h, w = 600, 80
+    v = np.full((h, w), 0.1, np.float32)
+    markers = np.zeros((h, w), np.int32)
+    markers[5:10, 5:10] = 1
+    valid = np.ones((h, w), bool)
+    calls = _flood_counter(monkeypatch)
+    labels = we.watershed_labels(v, markers, valid, np.zeros((h, w), bool))
+    assert calls[-1] == h  # the whole image, after the two halves
+    np.testing.assert_array_equal(labels, we._flood(v, markers, valid, np.zeros((h, w), bool)))
+    assert set(np.unique(labels[1:-1, 1:-1])) == {1}
