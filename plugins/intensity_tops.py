@@ -20,7 +20,9 @@ that depth noise broke up (a consumer RGB-D camera at 1-2 m) become one top. A c
 is then at least 20% such pieces needs no rim contrast: depth saw a top there.
 
 Its valid pixels become a new product-top region; since they are a scattered part of the disc,
-its node for the surface graph is the circle's centre (see ``centred_on_circles``).
+its node for the surface graph is the circle's centre (see ``centred_on_circles``), refined to
+the rim's centre in the image (:func:`refined_centre`), so that it does not move with the Hough
+accumulator's grid.
 Frames: pixel coordinates of the capture; depths in metres.
 """
 
@@ -196,8 +198,55 @@ def accept_circles(capture: Capture, found: np.ndarray, free: np.ndarray, taken:
         confirmed = absorbed is not None and absorbed[disc].mean() >= _CONFIRMED  # depth saw a top here
         if not confirmed and not _is_rim(inten, d, r, disc, ring, rule):
             continue
-        out.append((float(u), float(v), float(r), (vv[own] * w + uu[own]).astype(np.int64)))
+        cu, cv_ = refined_centre(capture.intensity, float(u), float(v), float(r))
+        out.append((cu, cv_, float(r), (vv[own] * w + uu[own]).astype(np.int64)))
     return out
+
+
+_REFINE_SPAN_PX = 1.5  # the centre is searched this far around the Hough centre ...
+_REFINE_STEP_PX = 0.25  # ... on a grid of this step, fixed in the image (not in the search window)
+_REFINE_ANGLES = 72
+_REFINE_RADIUS_PX = 2.0  # ... with the radius within this of the Hough radius (the strongest rim)
+
+
+def refined_centre(intensity: np.ndarray, u: float, v: float, r: float) -> tuple[float, float]:
+    """The centre, within :data:`_REFINE_SPAN_PX` of ``(u, v)``, of the circle (radius within
+    :data:`_REFINE_RADIUS_PX` of ``r``) along which the intensity changes most strongly across
+    the circle (the mean radial component of the Scharr gradient at 72 points, bilinear), on a
+    grid of image coordinates in steps of :data:`_REFINE_STEP_PX`.
+
+    The Hough accumulator's cells are 1.5 px, anchored at the search window's corner, so its
+    centres move by up to a pixel with the window; the pack cuts read millimetre gaps from these
+    centres. The refined centre depends on the image, not on the window: two Hough centres of
+    one lid within the span of each other give the same refined centre when the best one lies
+    within both spans."""
+    h, w = intensity.shape
+    span, step = _REFINE_SPAN_PX, _REFINE_STEP_PX
+    pad = int(np.ceil(r + span)) + 3
+    u0, v0 = max(0, int(np.floor(u)) - pad), max(0, int(np.floor(v)) - pad)
+    u1, v1 = min(w, int(np.floor(u)) + pad + 2), min(h, int(np.floor(v)) + pad + 2)
+    crop = np.ascontiguousarray(intensity[v0:v1, u0:u1], dtype=np.float32)
+    if crop.shape[0] < 3 or crop.shape[1] < 3:
+        return u, v
+    gx = cv2.Scharr(crop, cv2.CV_32F, 1, 0)
+    gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
+    cu = np.arange(np.ceil((u - span) / step), np.floor((u + span) / step) + 1) * step
+    cvv = np.arange(np.ceil((v - span) / step), np.floor((v + span) / step) + 1) * step
+    t = np.linspace(0.0, 2.0 * np.pi, _REFINE_ANGLES, endpoint=False)
+    cos_t, sin_t = np.cos(t), np.sin(t)
+    radii = r + np.arange(-_REFINE_RADIUS_PX, _REFINE_RADIUS_PX + 1e-9, 2 * step)
+    radii = radii[radii >= 2.0]
+    # (radius, row, column, angle)
+    xs = (cu[None, None, :, None] + radii[:, None, None, None] * cos_t - u0) + np.zeros((1, len(cvv), 1, 1))
+    ys = (cvv[None, :, None, None] + radii[:, None, None, None] * sin_t - v0) + np.zeros((1, 1, len(cu), 1))
+    shape = xs.shape
+    mx = xs.reshape(-1, _REFINE_ANGLES).astype(np.float32)  # (a remap map is under 32767 wide and high)
+    my = ys.reshape(-1, _REFINE_ANGLES).astype(np.float32)
+    sx = cv2.remap(gx, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(shape)
+    sy = cv2.remap(gy, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(shape)
+    score = np.abs(sx * cos_t + sy * sin_t).mean(axis=3)
+    _, i, j = np.unravel_index(int(np.argmax(score)), score.shape)
+    return float(cu[j]), float(cvv[i])
 
 
 def _is_rim(inten: np.ndarray, dist: np.ndarray, r: float, disc: np.ndarray, ring: np.ndarray,

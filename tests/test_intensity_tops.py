@@ -272,3 +272,20 @@ def test_the_search_window_stays_the_load_as_segmented(monkeypatch):
     assert n_searches == 1
     assert early.labels.count("product_top") == 7  # the lid and the six black caps
     _same_classification(early, late)
+
+
+@pytest.mark.parametrize("start", [(0.0, 0.0), (0.7, -0.4), (-0.9, 1.1), (1.3, 0.2)])
+def test_refined_centre_is_the_rims_centre_wherever_the_hough_centre_fell(start):
+    """A lid's rim at a sub-pixel centre: started up to 1.3 px off (a Hough centre on another
+    phase of its 1.5 px accumulator), the refinement lands on the same grid point within a
+    quarter pixel of the truth."""
+    from plugins.intensity_tops import refined_centre
+    h, w, cu, cv, r = 120, 140, 70.37, 58.81, 17.0
+    vv, uu = np.mgrid[0:h, 0:w]
+    d = np.hypot(uu - cu, vv - cv)
+    image = np.where(d <= r, 0.8, 0.3).astype(np.float32)
+    image = cv2.GaussianBlur(image, (0, 0), 0.8)
+    image[d <= 6] = 0.5  # print on the lid
+    u, v = refined_centre(image, cu + start[0], cv + start[1], r + 1.5 * start[0])
+    assert abs(u - cu) <= 0.25 and abs(v - cv) <= 0.25
+    assert (u, v) == refined_centre(image, cu, cv, r)
