@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from framework.parallel import shared_map
 from framework.types import Capture
 
 _RING = (1.15, 1.5)  # the ring compared with a disc spans these multiples of its radius
@@ -198,9 +199,10 @@ def accept_circles(capture: Capture, found: np.ndarray, free: np.ndarray, taken:
         confirmed = absorbed is not None and absorbed[disc].mean() >= _CONFIRMED  # depth saw a top here
         if not confirmed and not _is_rim(inten, d, r, disc, ring, rule):
             continue
-        cu, cv_ = refined_centre(capture.intensity, float(u), float(v), float(r))
-        out.append((cu, cv_, float(r), (vv[own] * w + uu[own]).astype(np.int64)))
-    return out
+        out.append((float(u), float(v), float(r), (vv[own] * w + uu[own]).astype(np.int64)))
+    # (pure per circle: both threads refine)
+    centres = shared_map(lambda c: refined_centre(capture.intensity, c[0], c[1], c[2]), out)
+    return [(cu, cv_, r, pix) for (cu, cv_), (_, _, r, pix) in zip(centres, out, strict=True)]
 
 
 _REFINE_SPAN_PX = 1.5  # the centre is searched this far around the Hough centre ...
