@@ -44,6 +44,8 @@ classifier:
     intensity_edge_band: true    # ... also a disc brighter than the thin band just outside it (a can lid
                                  # in its dark rim recess, packed among lids as bright as itself)
     intensity_absorb_fragments: true # ... and a circle takes in the pieces of a top that depth noise broke up
+    intensity_refine_centres: true # ... and such a top is centred on its rim's centre refined in the image, not
+                                 # on the Hough centre, which moves with the search window's grid
     touching_discs: true         # beyond the paper: a box-sized region made of equal touching circles
                                  # (roll tops joined where they touch) is split into those product tops
     circle_min_region_share: 0.7 # beyond the paper: a filled rectangle whose circle holds under 70% of it is a

@@ -113,6 +113,11 @@ class AreaCircle(Stage):
         and a circle takes in the product-top regions lying mostly inside it whose own circle is
         not concentric with it: pieces of one lid or cap that the depth noise broke up (RGB-D
         cameras at 1-2 m) become one top centred on the circle."""
+        intensity_refine_centres: bool = False
+        """Beyond the paper: each ``intensity_circles`` top is centred on its rim's centre refined in
+        the image (:func:`plugins.intensity_tops.refined_centre`) rather than on the Hough centre,
+        which moves by up to a pixel with the search window (the accumulator's grid); the pack
+        cuts read millimetre gaps from these centres."""
         intensity_min_contrast: float = Field(default=0.05, ge=0.0, le=1.0)
         """``intensity_circles``: mean intensity step between a circle's disc and the ring around it
         (intensity in [0, 1]) that makes it a rim rather than texture."""
@@ -269,7 +274,8 @@ class AreaCircle(Stage):
         p = self.params
         return IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
                                    max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m),
-                                   min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band)
+                                   min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band,
+                                   refine_centres=p.intensity_refine_centres)
 
     def _start_intensity_search(self, capture: Capture, regions: Regions, support: np.ndarray,
                                 f: float, roi: tuple[int, int, int, int] | None) -> Future[_EarlySearch] | None:

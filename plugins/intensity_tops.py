@@ -61,6 +61,8 @@ class IntensityCircleRule:
     """Also accept a disc brighter than the thin band just outside it (see :func:`_is_rim`)."""
     min_valid_frac: float = 0.05
     """Fraction of the disc's pixels that must have depth (and be free)."""
+    refine_centres: bool = False
+    """Move each accepted circle's centre to its rim's centre in the image (:func:`refined_centre`)."""
 
 
 def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, known: np.ndarray, f: float,
@@ -200,6 +202,8 @@ def accept_circles(capture: Capture, found: np.ndarray, free: np.ndarray, taken:
         if not confirmed and not _is_rim(inten, d, r, disc, ring, rule):
             continue
         out.append((float(u), float(v), float(r), (vv[own] * w + uu[own]).astype(np.int64)))
+    if not rule.refine_centres:
+        return out
     # (pure per circle: both threads refine)
     centres = shared_map(lambda c: refined_centre(capture.intensity, c[0], c[1], c[2]), out)
     return [(cu, cv_, r, pix) for (cu, cv_), (_, _, r, pix) in zip(centres, out, strict=True)]

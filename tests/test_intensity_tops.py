@@ -289,3 +289,20 @@ def test_refined_centre_is_the_rims_centre_wherever_the_hough_centre_fell(start)
     u, v = refined_centre(image, cu + start[0], cv + start[1], r + 1.5 * start[0])
     assert abs(u - cu) <= 0.25 and abs(v - cv) <= 0.25
     assert (u, v) == refined_centre(image, cu, cv, r)
+
+
+def test_refined_centres_are_closer_to_the_caps_than_the_hough_centres():
+    """With ``refine_centres`` the black caps' tops are centred on their rims: closer to the
+    true centres than the Hough centres (which land on the accumulator's 1.5 px grid)."""
+    import dataclasses
+    cap, truth, caps = _black_caps()
+    free = truth > 0
+    errors = {}
+    for refine in (False, True):
+        rule = dataclasses.replace(RULE, refine_centres=refine)
+        found = intensity_circles(cap, free, np.zeros_like(free), np.zeros((0, 3)), F, rule)
+        assert len(found) == 6
+        errors[refine] = [min(np.hypot(t[0] - u, t[1] - v) for t in found)
+                          for u, v in (_pixel(c.x, c.y, HEIGHT) for c in caps)]
+    assert max(errors[True]) < 0.5
+    assert np.mean(errors[True]) < np.mean(errors[False])
