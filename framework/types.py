@@ -135,13 +135,7 @@ class Regions:
         """
         lab = _checked_labels(labels, capture)
         order, starts, ends, ids = _sort_by_label(lab.ravel())
-        count = (ends - starts).astype(np.int64)
-        if ids.size:
-            cen, normal, area = _region_stats(capture, order, starts, count)
-        else:
-            cen = normal = np.zeros((0, 3))
-            area = np.zeros(0)
-        return cls._assemble(lab, ids, count, area, cen, normal, order, starts, ends, debug)
+        return cls._from_sorted(lab, capture, order, starts, ends, ids, None, debug)
 
     @classmethod
     def from_components(cls, components: np.ndarray, capture: Capture, min_area_m2: float,
@@ -165,7 +159,15 @@ class Regions:
             lut = np.zeros(int(ids.max(initial=0)) + 1, np.int32)
             lut[ids[keep]] = numbered
             lab = np.take(lut, lab)
-        ids = numbered
+        return cls._from_sorted(lab, capture, order, starts, ends, numbered, projected, debug)
+
+    @classmethod
+    def _from_sorted(cls, lab: np.ndarray, capture: Capture, order: np.ndarray, starts: np.ndarray,
+                     ends: np.ndarray, ids: np.ndarray, projected: np.ndarray | None,
+                     debug: Mapping[str, np.ndarray] | None) -> Regions:
+        """Regions of ``lab`` from its label-sorted pixels (:func:`_sort_by_label`); ``projected``
+        is their summed pixel area if already known."""
+        count = (ends - starts).astype(np.int64)
         if ids.size:
             cen, normal, area = _region_stats(capture, order, starts, count, projected)
         else:

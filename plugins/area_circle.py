@@ -290,13 +290,11 @@ class AreaCircle(Stage):
         in the end (the noise, the unassigned pixels and the product tops) unless a region was
         split or a product top cut to its circle at the load's edge; :meth:`_add_intensity_tops`
         reuses its circles only when its input is the same."""
-        code = np.full(int(regions.ids.max(initial=0)) + 1, 1, np.int8)  # 0 none, 1 searched, 2 box-sized, 3 support
-        code[regions.ids[regions.area_m2 >= self.params.box_min_area_m2]] = 2
-        code[regions.ids[support]] = 3
-        code[0] = 0
         if roi is None:
             return None
-        searched = np.take(code, regions.labels) <= 1
+        searched = np.ones(int(regions.ids.max(initial=0)) + 1, bool)  # (label 0, no region: searched)
+        searched[regions.ids[support | (regions.area_m2 >= self.params.box_min_area_m2)]] = False
+        searched = np.take(searched, regions.labels)
         rule = self._intensity_rule()
 
         def search() -> _EarlySearch:

@@ -36,7 +36,7 @@ def outline_distance(filled: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None
 
 
 @functools.lru_cache(maxsize=1)
-def _unit_circle() -> tuple[np.ndarray, np.ndarray]:
+def unit_circle() -> tuple[np.ndarray, np.ndarray]:
     """(cos t, sin t) of the ``_N_SAMPLES`` evenly spaced angles (each (_N_SAMPLES,) float64)."""
     t = np.linspace(0.0, 2.0 * np.pi, _N_SAMPLES, endpoint=False)
     return np.cos(t), np.sin(t)
@@ -64,7 +64,7 @@ def circle_evidence(filled: np.ndarray, outline_dist: np.ndarray, circle: tuple[
     """
     cx, cy, r = circle
     h, w = filled.shape
-    cos_t, sin_t = _unit_circle()
+    cos_t, sin_t = unit_circle()
     xs, ys = np.rint(cx + r * cos_t).astype(int), np.rint(cy + r * sin_t).astype(int)
     inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
     support = np.zeros(_N_SAMPLES, bool)

@@ -35,6 +35,7 @@ import numpy as np
 
 from framework.parallel import shared_map
 from framework.types import Capture
+from plugins.circle_evidence import unit_circle
 
 _RING = (1.15, 1.5)  # the ring compared with a disc spans these multiples of its radius
 _MAX_TAKEN = 0.3  # a circle on more than this fraction of found product tops or support is skipped
@@ -211,14 +212,14 @@ def accept_circles(capture: Capture, found: np.ndarray, free: np.ndarray, taken:
 
 _REFINE_SPAN_PX = 1.5  # the centre is searched this far around the Hough centre ...
 _REFINE_STEP_PX = 0.25  # ... on a grid of this step, fixed in the image (not in the search window)
-_REFINE_ANGLES = 72
 _REFINE_RADIUS_PX = 2.0  # ... with the radius within this of the Hough radius (the strongest rim)
 
 
 def refined_centre(intensity: np.ndarray, u: float, v: float, r: float) -> tuple[float, float]:
     """The centre, within :data:`_REFINE_SPAN_PX` of ``(u, v)``, of the circle (radius within
     :data:`_REFINE_RADIUS_PX` of ``r``) along which the intensity changes most strongly across
-    the circle (the mean radial component of the Scharr gradient at 72 points, bilinear), on a
+    the circle (the mean radial component of the Scharr gradient at the 72 points of
+    :func:`plugins.circle_evidence.unit_circle`, bilinear), on a
     grid of image coordinates in steps of :data:`_REFINE_STEP_PX`.
 
     The Hough accumulator's cells are 1.5 px, anchored at the search window's corner, so its
@@ -238,16 +239,15 @@ def refined_centre(intensity: np.ndarray, u: float, v: float, r: float) -> tuple
     gy = cv2.Scharr(crop, cv2.CV_32F, 0, 1)
     cu = np.arange(np.ceil((u - span) / step), np.floor((u + span) / step) + 1) * step
     cvv = np.arange(np.ceil((v - span) / step), np.floor((v + span) / step) + 1) * step
-    t = np.linspace(0.0, 2.0 * np.pi, _REFINE_ANGLES, endpoint=False)
-    cos_t, sin_t = np.cos(t), np.sin(t)
+    cos_t, sin_t = unit_circle()
     radii = r + np.arange(-_REFINE_RADIUS_PX, _REFINE_RADIUS_PX + 1e-9, 2 * step)
     radii = radii[radii >= 2.0]
     # (radius, row, column, angle)
     xs = (cu[None, None, :, None] + radii[:, None, None, None] * cos_t - u0) + np.zeros((1, len(cvv), 1, 1))
     ys = (cvv[None, :, None, None] + radii[:, None, None, None] * sin_t - v0) + np.zeros((1, 1, len(cu), 1))
     shape = xs.shape
-    mx = xs.reshape(-1, _REFINE_ANGLES).astype(np.float32)  # (a remap map is under 32767 wide and high)
-    my = ys.reshape(-1, _REFINE_ANGLES).astype(np.float32)
+    mx = xs.reshape(-1, len(cos_t)).astype(np.float32)  # (a remap map is under 32767 wide and high)
+    my = ys.reshape(-1, len(cos_t)).astype(np.float32)
     sx = cv2.remap(gx, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(shape)
     sy = cv2.remap(gy, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0).reshape(shape)
     score = np.abs(sx * cos_t + sy * sin_t).mean(axis=3)

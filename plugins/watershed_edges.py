@@ -729,7 +729,7 @@ def watershed_labels(v: np.ndarray, markers: np.ndarray, valid: np.ndarray,
     :data:`_FLOOD_OVERLAP_PX` rows beyond the middle row. A basin is flooded from its own seed
     and bounded by its neighbours', so away from the cut each half floods as the whole image
     does. The halves must agree on the middle of their overlap; where they do not (a flood that
-    reached across from beyond the overlap, 4 of 60 table1 captures), the whole image is flooded
+    reached across from beyond the overlap, 15 of 175 table1 captures), the whole image is flooded
     once more. On every capture of the benchmarks the result equals one flood of the whole image.
 
     Parameters
