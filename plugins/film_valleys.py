@@ -85,6 +85,60 @@ def off_products(gap_xy: np.ndarray, centres: np.ndarray, radius: float) -> np.n
     return disc[ij[:, 1], ij[:, 0]] == 0
 
 
+def line_drop(med: np.ndarray, k: int) -> np.ndarray:
+    """(B,) how far line ``k`` of ``med`` (:func:`line_medians`, (L, B)) lies below the lines
+    beside it, bin by bin: their mean, or the one seen in that bin; NaN where none is seen."""
+    both = med[[j for j in (k - 1, k + 1) if 0 <= j < len(med)]]
+    seen = np.isfinite(both)
+    beside = np.where(seen, both, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
+    beside[~seen.any(axis=0)] = np.nan
+    return beside - med[k]
+
+
+def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Median film drop at each line between consecutive rows of a complete lattice.
+
+    Parameters
+    ----------
+    xy : (K, 2) product-top centres in the pack plane, metres.
+    rows : (K,) row index of each product along one lattice axis (0 .. R-1, every row holding
+        at least two products).
+    gap_xy, gap_h : gap points off the products (:func:`off_products`), their heights.
+
+    Returns
+    -------
+    drop : (R - 1,) median over the line's bins of :func:`line_drop` (NaN with no bin seen);
+        line ``k`` lies between rows ``k`` and ``k + 1``.
+    bins : (R - 1,) bins that median is taken over.
+    """
+    n_rows = int(rows.max()) + 1 if len(rows) else 0
+    drop, bins = np.full(max(n_rows - 1, 0), np.nan), np.zeros(max(n_rows - 1, 0), dtype=np.int64)
+    if n_rows < 2:
+        return drop, bins
+    row_pos = np.array([xy[rows == r].mean(axis=0) for r in range(n_rows)])
+    u = row_pos[-1] - row_pos[0]
+    u /= max(float(np.linalg.norm(u)), 1e-12)
+    w_axis = np.array([-u[1], u[0]])
+    t, w = row_pos @ u, xy @ w_axis
+    steps = [np.diff(np.sort(w[rows == r])) for r in range(n_rows)]
+    steps = np.concatenate(steps)
+    if (np.diff(t) <= 0).any() or not steps.size:
+        return drop, bins  # no lattice along u
+    s_t, s_w = float(np.median(np.diff(t))), float(np.median(steps))
+    lines = 0.5 * (t[:-1] + t[1:])
+    w0 = float(w.min()) - 0.5 * s_w
+    n_bins = int(np.ceil((float(w.max()) + 0.5 * s_w - w0) / s_w))
+    med = line_medians(gap_xy @ u, gap_xy @ w_axis, gap_h, lines, _BAND_REL * s_t, w0, s_w, n_bins)
+    for k in range(len(lines)):
+        d = line_drop(med, k)
+        d = d[np.isfinite(d)]
+        bins[k] = len(d)
+        if len(d):
+            drop[k] = float(np.median(d))
+    return drop, bins
+
+
 def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray,
                     min_drop_m: float, min_side_rows: int = 2, min_part: int = 2) -> np.ndarray | None:
     """Bool side per node of the deepest film-valley cut of one pack, or None.
@@ -131,11 +185,7 @@ def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h
                 continue
             if min(per_row[k], per_row[k + 1]) < _MIN_FULL_ROW * n_cols:
                 continue  # the rows either side of a joint are whole pack sides
-            both = np.stack([med[k - 1], med[k + 1]])
-            seen = np.isfinite(both)
-            beside = np.where(seen, both, 0.0).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)
-            beside[~seen.any(axis=0)] = np.nan  # the lines beside it: their mean, or the one seen here
-            drop = beside - med[k]
+            drop = line_drop(med, k)
             valid = np.isfinite(drop)
             if valid.sum() < _MIN_BINS:
                 continue

@@ -76,7 +76,7 @@ from framework.registry import StageRegistry
 from framework.robust import MAD_TO_SIGMA
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
-from plugins.film_valleys import film_valley_split
+from plugins.film_valleys import film_valley_split, joint_drops, off_products
 from plugins.pack_rows import plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
@@ -400,6 +400,11 @@ class SurfaceGraphGrouper(Stage):
         whose complete lattice is a whole multiple of the lattice that the other packs of its
         spacing show (e.g. 3 x 4 = two 3 x 2) is split into those packs: packs pressed together
         without a gap, which the centre spacing alone cannot tell apart."""
+        lattice_film_veto: bool = False
+        """Beyond the paper: ... but not where the film seen between the products along the
+        joints the split proposes lies, in the median, no lower than along the lines one row to
+        either side (two packs' films wrap down into their joint; one pack's taut film is highest
+        over its middle). Where no film is seen along the joints the prior stands."""
         centres_on_plane: bool = False
         """Beyond the paper: after a layer's plane is fitted, each top's centre keeps its camera
         ray but takes the plane's depth, so depth noise (1% of the range on consumer RGB-D) does
@@ -548,7 +553,8 @@ class SurfaceGraphGrouper(Stage):
             kept_edges.append(lp[kept])
             cut_edges.append(lp[~kept])
         if p.lattice_prior and len(groups) > 1:
-            groups, medians, tolerances = self.split_by_lattice(groups, medians, tolerances, packs, centres)
+            groups, medians, tolerances = self.split_by_lattice(groups, medians, tolerances, packs, centres,
+                                                                capture, regions, ids, focal_px)
 
         order = np.argsort([min(g.region_ids) for g in groups], kind="stable")
         groups = [groups[i] for i in order]
@@ -703,31 +709,16 @@ class SurfaceGraphGrouper(Stage):
         p = self.params
         out: list[PackSplit] = []
         top_ids = np.asarray(ids, dtype=np.int64)
-        is_top: np.ndarray | None = None  # label -> product top (a lookup table, not np.isin per window)
+        cache: dict[str, np.ndarray] = {}
         for split in splits:
             if split.edges.size < 3 or len(split.nodes) < 2 * p.film_valley_min_part:
                 out.append(split)
                 continue
             c = centres[split.nodes]
             pos = np.array([regions.index_of[int(r)] for r in top_ids[split.nodes]], dtype=np.int64)
-            box = regions.bbox[pos]
-            spacing_px = float(np.median(np.linalg.norm(centres[pairs[split.edges, 1]] - centres[pairs[split.edges, 0]],
-                                                        axis=1))) * focal_px / float(np.median(c[:, 2]))
-            pad = int(np.ceil(spacing_px))
-            h, w = regions.labels.shape
-            u0, v0 = max(0, int(box[:, 0].min()) - pad), max(0, int(box[:, 1].min()) - pad)
-            u1, v1 = min(w, int(box[:, 2].max()) + pad + 1), min(h, int(box[:, 3].max()) + pad + 1)
-            win = (slice(v0, v1), slice(u0, u1))
-            lab = regions.labels[win]
-            top_label = int(lab.max(initial=0))
-            if is_top is None or is_top.size <= top_label:
-                is_top = np.zeros(max(top_label, int(top_ids.max(initial=0))) + 1, dtype=bool)
-                is_top[top_ids] = True
-            free = capture.valid[win] & ~is_top[lab]
-            pts = capture.points[win][free].astype(np.float64)
-            level = float(np.median(c @ plane_n))
-            height = pts @ plane_n - level  # negative: below the tops
-            film = (height <= -p.film_min_depth_m) & (height >= -p.film_max_depth_m)
+            spacing_m = float(np.median(np.linalg.norm(centres[pairs[split.edges, 1]] - centres[pairs[split.edges, 0]],
+                                                       axis=1)))
+            pts, height = self.film_points(c, pos, spacing_m, plane_n, capture, regions, top_ids, focal_px, cache)
             e1, e2 = plane_axes(plane_n)
             origin = c.mean(axis=0)
             basis = np.stack([e1, e2], axis=1)
@@ -736,18 +727,52 @@ class SurfaceGraphGrouper(Stage):
             along = regions.centroid[pos].astype(np.float64) @ plane_n  # as measured (centres_on_plane moves them)
             noise = MAD_TO_SIGMA * float(np.median(np.abs(along - np.median(along))))  # the tops' depth noise
             min_drop = max(p.film_valley_min_drop_m, p.film_valley_noise_k * noise)
-            parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts[film] - origin) @ basis,
-                                      height[film], min_drop, p.lattice_min_side,
+            parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts - origin) @ basis,
+                                      height, min_drop, p.lattice_min_side,
                                       p.film_valley_min_part)
             out.extend(split_by_parts(split, parts, local[pairs[split.edges]]))
         return out
 
+    def film_points(self, c: np.ndarray, pos: np.ndarray, spacing_m: float, plane_n: np.ndarray,
+                    capture: Capture, regions: Regions, top_ids: np.ndarray, focal_px: float,
+                    cache: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """``(points (M, 3), heights (M,))`` of the film around one pack: the measured points of
+        its tops' image box, padded by one spacing, that lie on no product top (``top_ids``) and
+        between ``film_min_depth_m`` and ``film_max_depth_m`` below the tops' median level along
+        ``plane_n`` (heights negative). ``c``: the pack's top centres; ``pos``: their region
+        positions; ``cache`` keeps a label -> top lookup table between calls."""
+        p = self.params
+        box = regions.bbox[pos]
+        pad = int(np.ceil(spacing_m * focal_px / float(np.median(c[:, 2]))))
+        h, w = regions.labels.shape
+        u0, v0 = max(0, int(box[:, 0].min()) - pad), max(0, int(box[:, 1].min()) - pad)
+        u1, v1 = min(w, int(box[:, 2].max()) + pad + 1), min(h, int(box[:, 3].max()) + pad + 1)
+        win = (slice(v0, v1), slice(u0, u1))
+        lab = regions.labels[win]
+        top_label = int(lab.max(initial=0))
+        is_top = cache.get("is_top")  # label -> product top (a lookup table, not np.isin per window)
+        if is_top is None or is_top.size <= top_label:
+            is_top = np.zeros(max(top_label, int(top_ids.max(initial=0))) + 1, dtype=bool)
+            is_top[top_ids] = True
+            cache["is_top"] = is_top
+        free = capture.valid[win] & ~is_top[lab]
+        pts = capture.points[win][free].astype(np.float64)
+        height = pts @ plane_n - float(np.median(c @ plane_n))  # negative: below the tops
+        film = (height <= -p.film_min_depth_m) & (height >= -p.film_max_depth_m)
+        return pts[film], height[film]
+
     def split_by_lattice(self, groups: list[Group], medians: list[float], tolerances: list[float],
                          packs: list[tuple[PackSplit, float, np.ndarray]], centres: np.ndarray,
+                         capture: Capture | None = None, regions: Regions | None = None,
+                         ids: np.ndarray | None = None, focal_px: float = 0.0,
                          ) -> tuple[list[Group], list[float], list[float]]:
         """Split packs whose complete lattice is a whole multiple of the lattice most other packs
-        of the same spacing show (see ``lattice_prior``)."""
+        of the same spacing show (see ``lattice_prior``); with ``lattice_film_veto`` (and the
+        capture, its regions, the input top ids and the focal length given) not where the film
+        seen along a proposed joint lies level with or above the lines beside it."""
         p = self.params
+        cache: dict[str, np.ndarray] = {}
+        veto = p.lattice_film_veto and capture is not None and regions is not None and ids is not None and focal_px > 0
         lat = [pack_lattice(centres[split.nodes], g.info["spacing_m"], plane_n)
                for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
         spacing = np.array([g.info["spacing_m"] for g in groups])
@@ -766,6 +791,9 @@ class SurfaceGraphGrouper(Stage):
                                     and shapes.count(u) >= p.lattice_min_support},
                                    key=lambda d: -(d[0] * d[1]))
                     parts = lattice_split(lat[i][0], lat[i][1], units)
+            if parts is not None and veto and self.film_denies_joints(g, packs[i][2], lat[i][1], parts, capture,
+                                                                      regions, ids, focal_px, cache):
+                parts = None
             if parts is None:
                 out_g.append(g)
                 out_m.append(medians[i])
@@ -784,6 +812,34 @@ class SurfaceGraphGrouper(Stage):
                 out_m.append(medians[i])
                 out_t.append(tolerances[i])
         return out_g, out_m, out_t
+
+    def film_denies_joints(self, g: Group, plane_n: np.ndarray, idx: np.ndarray, parts: np.ndarray,
+                           capture: Capture, regions: Regions, ids: np.ndarray, focal_px: float,
+                           cache: dict[str, np.ndarray]) -> bool:
+        """Whether the film seen along the joints of a lattice-prior split (``parts`` per product,
+        lattice indices ``idx``) lies no lower than along the lines one row to either side: the
+        median over the joints seen of each joint's median drop over its bins
+        (:func:`plugins.film_valleys.joint_drops`) is 0 or less. The films of two packs pressed
+        together wrap down into their joint; one taut film is highest over a pack's middle.
+        Joints with no film seen along them deny nothing."""
+        product = np.asarray(g.info["product_index"])
+        first = np.unique(product, return_index=True)[1]
+        c = np.asarray(g.info["centres_m"])[first]
+        pos = np.array([regions.index_of[int(r)] for r in g.region_ids], dtype=np.int64)
+        pts, height = self.film_points(c, pos, float(g.info["spacing_m"]), plane_n, capture, regions,
+                                       np.asarray(ids, dtype=np.int64), focal_px, cache)
+        e1, e2 = plane_axes(plane_n)
+        basis = np.stack([e1, e2], axis=1)
+        xy, gap_xy = (c - c.mean(axis=0)) @ basis, (pts - c.mean(axis=0)) @ basis
+        off = off_products(gap_xy, xy, 0.5 * float(g.info["spacing_m"]))
+        axis = 0 if len(np.unique(parts[idx[:, 1] == idx[0, 1]])) > 1 else 1  # the axis the parts follow
+        rows = idx[:, axis]
+        order = np.argsort(rows, kind="stable")
+        part_of_row = parts[order][np.unique(rows[order], return_index=True)[1]]
+        joints = np.flatnonzero(np.diff(part_of_row) != 0)  # line k lies between rows k and k + 1
+        drop, bins = joint_drops(xy, rows, gap_xy[off], height[off])
+        seen = joints[bins[joints] > 0]
+        return bool(seen.size and np.median(drop[seen]) <= 0)
 
     def merge_fragments(self, nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, pairs: np.ndarray,
                         lengths: np.ndarray, members: dict[int, np.ndarray]) -> np.ndarray:

@@ -6,7 +6,7 @@ import numpy as np
 import scene_builder as sb
 
 from framework.types import Regions
-from plugins.film_valleys import best_valley_cut, film_valley_split
+from plugins.film_valleys import best_valley_cut, film_valley_split, joint_drops
 from plugins.surface_graph import SurfaceGraphGrouper
 
 CAN_S, TOP_H = 0.066, 0.30
@@ -126,3 +126,56 @@ def test_tops_as_noisy_as_the_valley_is_deep_cut_nothing():
     loose = params.model_copy(update={"film_valley_noise_k": 0.0})
     halves = SurfaceGraphGrouper(loose, seed=0).group(cap, regions, ids).groups
     assert len(halves) == 2 and min(len(g.region_ids) for g in halves) >= 15
+
+
+def test_joint_drops_measure_each_line_against_the_lines_beside_it():
+    xy, _ = lattice(4, 4)  # columns along x: lines at x = -66, 0, +66 mm
+    rows = np.round(xy[:, 0] / CAN_S + 1.5).astype(np.int64)
+    pts, h = gap_points(xy, CAN_S, -0.015, 0.0, 0.010, 0.0005)
+    drop, bins = joint_drops(xy, rows, pts, h)
+    assert bins.tolist() == [4, 4, 4]  # one bin per product along each line
+    np.testing.assert_allclose(drop, [-0.010, 0.010, -0.010], atol=0.001)  # the joint lies 10 mm lower
+    flat, hf = gap_points(xy, CAN_S, -0.015, None, 0.0, 0.0005)
+    np.testing.assert_allclose(joint_drops(xy, rows, flat, hf)[0], 0.0, atol=0.001)
+    drop, bins = joint_drops(xy, rows, flat[:5], hf[:5])  # no film seen
+    assert bins.tolist() == [0, 0, 0] and np.isnan(drop).all()
+    drop, bins = joint_drops(xy[:4], np.zeros(4, dtype=np.int64), flat, hf)  # one row: no line
+    assert drop.size == 0 and bins.size == 0
+
+
+def _pack_beside_two_halves(film: str) -> tuple:
+    """Two 2 x 4 packs of cans standing apart (the lattice unit) and a 4 x 4 lattice of the same
+    cans, under film 15 mm below the lids: ``taut`` one film, 2 mm higher over the middle
+    column of gaps (one pack); ``joint`` two films pressed together, rounding down into their
+    joint (two 2 x 4 packs); ``none`` no film seen."""
+    discs = (sb.pack(-0.42, -0.12, 2, 4, CAN_S, 0.03, TOP_H) + sb.pack(-0.42, 0.12, 2, 4, CAN_S, 0.03, TOP_H)
+             + sb.pack(0.2, 0.0, 4, 4, CAN_S, 0.03, TOP_H))
+    films = {"taut": [sb.BoxTop(0.2, 0.0, 4 * CAN_S, 4 * CAN_S, TOP_H - 0.017),
+                      sb.BoxTop(0.2, 0.0, CAN_S, 4 * CAN_S, TOP_H - 0.015)],
+             "joint": [sb.BoxTop(x, 0.0, 2 * CAN_S, 4 * CAN_S, TOP_H - 0.015, edge_radius_m=0.02)
+                       for x in (0.2 - CAN_S, 0.2 + CAN_S)],
+             "none": []}[film]
+    scene = sb.Scene(boxes=films, discs=discs)
+    cap = sb.render(scene, CAM)
+    labels = sb.label_image(scene, CAM)
+    labels[labels <= len(films)] = 0  # the film is no region: only the lids are product tops
+    regions = Regions.from_labels(labels, cap)
+    return cap, regions, tuple(int(r) for r in regions.ids)
+
+
+def test_film_level_along_a_joint_the_lattice_prior_proposes_keeps_the_pack_whole():
+    """Beyond the paper: the lattice prior would cut the 4 x 4 lattice into two 2 x 4 packs; the
+    film seen along that joint lies higher than the lines beside it (one pack's taut film), so
+    with ``lattice_film_veto`` the pack stays whole. Film wrapping down into the joint, or no
+    film seen at all, leaves the prior's split."""
+    prior = SurfaceGraphGrouper.Params(lattice_prior=True)
+    veto = SurfaceGraphGrouper.Params(lattice_prior=True, lattice_film_veto=True)
+    for film, with_veto in (("taut", [8, 8, 16]), ("joint", [8, 8, 8, 8]), ("none", [8, 8, 8, 8])):
+        cap, regions, ids = _pack_beside_two_halves(film)
+        sizes = sorted(len(g.region_ids) for g in SurfaceGraphGrouper(prior, seed=0).group(cap, regions, ids).groups)
+        assert sizes == [8, 8, 8, 8], film
+        out = SurfaceGraphGrouper(veto, seed=0).group(cap, regions, ids)
+        assert sorted(len(g.region_ids) for g in out.groups) == with_veto, film
+        if film == "taut":  # the whole pack, centred where it stands
+            whole = max(out.groups, key=lambda g: len(g.region_ids))
+            np.testing.assert_allclose(np.asarray(whole.info["centres_m"])[:, :2].mean(axis=0), [0.2, 0.0], atol=0.003)
