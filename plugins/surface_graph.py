@@ -772,7 +772,8 @@ class SurfaceGraphGrouper(Stage):
         seen along a proposed joint lies level with or above the lines beside it."""
         p = self.params
         cache: dict[str, np.ndarray] = {}
-        veto = p.lattice_film_veto and capture is not None and regions is not None and ids is not None and focal_px > 0
+        film = (capture, regions, ids) if p.lattice_film_veto and capture is not None and regions is not None \
+            and ids is not None and focal_px > 0 else None  # what the film veto reads
         lat = [pack_lattice(centres[split.nodes], g.info["spacing_m"], plane_n)
                for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
         spacing = np.array([g.info["spacing_m"] for g in groups])
@@ -791,8 +792,8 @@ class SurfaceGraphGrouper(Stage):
                                     and shapes.count(u) >= p.lattice_min_support},
                                    key=lambda d: -(d[0] * d[1]))
                     parts = lattice_split(lat[i][0], lat[i][1], units)
-            if parts is not None and veto and self.film_denies_joints(g, packs[i][2], lat[i][1], parts, capture,
-                                                                      regions, ids, focal_px, cache):
+            if parts is not None and film is not None \
+                    and self.film_denies_joints(g, packs[i][2], lat[i][1], parts, *film, focal_px, cache):
                 parts = None
             if parts is None:
                 out_g.append(g)
