@@ -517,7 +517,8 @@ class SurfaceGraphGrouper(Stage):
         packs: list[tuple[PackSplit, float, np.ndarray]] = []
         for nodes, plane_n in layers:
             lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
-            splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px)
+            memo: dict[tuple[bytes, ...], list[tuple[np.ndarray, np.ndarray, float, float]]] = {}
+            splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px, memo)
             set_aside: list[int] = []
             while p.drop_interlopers and len(set_aside) < _MAX_INTERLOPERS:
                 # a top left alone by the median cut with candidate edges to two or more tops sits
@@ -534,7 +535,7 @@ class SurfaceGraphGrouper(Stage):
                 set_aside.append(hub)
                 nodes = nodes[nodes != hub]
                 lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
-                splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px)
+                splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px, memo)
             if p.film_valley_split:
                 splits = self.split_film_valleys(splits, centres, lp, plane_n, capture, regions, ids, focal_px)
             nan = float("nan")
@@ -593,13 +594,34 @@ class SurfaceGraphGrouper(Stage):
         return lp[cand], ll[cand]
 
     def _layer_splits(self, nodes: np.ndarray, lp: np.ndarray, ll: np.ndarray, centres: np.ndarray,
-                      plane_n: np.ndarray, focal_px: float | None = None) -> list[PackSplit]:
-        """Packs of one layer's candidate graph: median cut, then row splits (steps 4-5)."""
+                      plane_n: np.ndarray, focal_px: float | None = None,
+                      memo: dict[tuple[bytes, ...], list[tuple[np.ndarray, np.ndarray, float, float]]] | None = None,
+                      ) -> list[PackSplit]:
+        """Packs of one layer's candidate graph: median cut, then row splits (steps 4-5).
+
+        ``memo`` (one dict per layer, kept while the layer is linked again without a top it set
+        aside) reuses the packs of a component whose nodes, candidate edges, their lengths and
+        their direction families' order are all as before: the cuts depend on nothing else."""
         fam = (direction_families(centres[lp[:, 1]] - centres[lp[:, 0]], plane_n, self.params.direction_tol_deg)
                if self.params.median_by_direction else np.zeros(len(lp), dtype=np.int64))
-        return [split for comp in components(nodes, lp)
-                for split in self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, plane_n,
-                                             focal_px)]
+        out: list[PackSplit] = []
+        for comp in components(nodes, lp):
+            key: tuple[bytes, ...] = ()
+            eidx = np.zeros(0, dtype=np.int64)
+            if memo is not None:
+                eidx = np.flatnonzero(np.isin(lp[:, 0], comp) & np.isin(lp[:, 1], comp))
+                rank = np.unique(fam[eidx], return_inverse=True)[1].astype(np.int64)
+                key = tuple(a.tobytes() for a in (comp, lp[eidx], ll[eidx], rank))
+                hit = memo.get(key)
+                if hit is not None:  # local edge positions back to this linking's edge indices
+                    out.extend(PackSplit(n.copy(), eidx[e], med, tol) for n, e, med, tol in hit)
+                    continue
+            splits = self.split_rows(self.split_component(comp, lp, ll, fam), centres, lp, plane_n, focal_px)
+            if memo is not None:
+                memo[key] = [(sp.nodes.copy(), np.searchsorted(eidx, sp.edges), sp.median_m, sp.tolerance_m)
+                             for sp in splits]
+            out.extend(splits)
+        return out
 
     def split_layers(self, comp: np.ndarray, centres: np.ndarray, normals: np.ndarray, pairs: np.ndarray,
                      rng: np.random.Generator) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:

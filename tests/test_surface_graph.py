@@ -444,3 +444,34 @@ def test_scene_up_is_the_area_weighted_normal_of_level_surfaces():
     # nothing level: the view axis
     np.testing.assert_allclose(scene_up(normals[2:3], np.ones(1), 20.0), [0.0, 0.0, -1.0])
     np.testing.assert_allclose(scene_up(np.zeros((0, 3)), np.zeros(0), 20.0), [0.0, 0.0, -1.0])
+
+
+def test_layer_splits_reuse_unchanged_components_when_linked_again():
+    """The packs of a component whose nodes and candidate edges did not change are reused from the
+    layer's memo (the layer is linked again after a top is set aside); a changed component is cut
+    afresh, and both equal a run without the memo."""
+    s = 0.066
+    pack = [(x * s, y * s) for x in range(3) for y in range(2)]
+    xy = np.array(pack + [(px + 0.5, py) for px, py in pack] + [(0.5 + 3 * s + 0.02, 0.0)])  # A, B, a top beside B
+    centres = np.c_[xy, np.full(len(xy), 2.5)]
+    params = SurfaceGraphGrouper.Params(neighbour_rule="lattice", median_by_direction=True, row_gap_split=True)
+    grouper = SurfaceGraphGrouper(params)
+    up = np.array([0.0, 0.0, -1.0])
+    pairs, lengths = link_pairs(centres, 0.15)
+
+    def packs(nodes, memo):
+        lp, ll = grouper._candidate_edges(nodes, pairs, lengths, centres, up)
+        out = grouper._layer_splits(nodes, lp, ll, centres, up, 1000.0, memo)
+        return sorted((sp.nodes.tolist(), sorted(map(tuple, lp[sp.edges].tolist())),
+                       None if np.isnan(sp.median_m) else sp.median_m) for sp in out)  # NaN: no edges
+
+    memo: dict = {}
+    everything = np.arange(len(xy))
+    first = packs(everything, memo)
+    assert [len(n) for n, _, _ in first] == [6, 6, 1]  # the top beside B: 20 mm too far, no edge
+    assert len(memo) == 3
+    assert packs(everything, memo) == first and len(memo) == 3  # every component reused
+    without = everything[everything != 5]  # one of A's tops set aside: only A's component changes,
+    again = packs(without, memo)  # and B's reused packs must point at B's edges, which now come earlier
+    assert again == packs(without, None)
+    assert [len(n) for n, _, _ in again] == [5, 6, 1] and len(memo) == 4
