@@ -218,17 +218,9 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
         k_max = int(min(rule.max_parts, extent // max(min_side_px, 1e-9)))  # tiny sides: max_parts
         if k_max < 2 or (best is not None and k_max < best[0]):
             continue  # (no split of this axis could beat the one found)
-        # every turn at once: row r holds the band profile of the axis turned by turns[r]
+        # row r holds the band profile of the axis turned by turns[r]
         axes = np.array([s.axis(which, turn) for turn in turns])
-        t = np.multiply(du[None, :], axes[:, :1])
-        t += np.multiply(dv[None, :], axes[:, 1:])
-        t0 = t.min(axis=1)
-        bins = _round_in_place(np.subtract(t, t0[:, None], out=t))  # round(t - t0)
-        size = bins.max(axis=1) + 1
-        width = int(size.max())
-        bins += (np.arange(len(turns)) * width)[:, None]
-        count = np.bincount(bins.ravel(), minlength=len(turns) * width).reshape(len(turns), width)
-        seam = np.bincount(bins[:, seam_px].ravel(), minlength=len(turns) * width).reshape(len(turns), width)
+        count, seam, t0, size = band_profiles(du, dv, axes, seam_px)
         frac = seam / np.maximum(count, 1)
         frac[count < 0.5 * count.max(axis=1, keepdims=True)] = 0.0
         found = {k: _equal_cuts_all(frac, size, k, extent, -t0, rule.min_span) for k in range(2, k_max + 1)}
@@ -250,6 +242,54 @@ def seam_cuts(capture: Capture, s: _Surface, min_side_px: float, rule: SeamRule,
                         best = candidate
                     break
     return None if best is None else (best[2], best[3])
+
+
+_ROWWISE_MIN_PIXELS = 20000
+"""From this many surface pixels on, :func:`band_profiles` bins one turn at a time (its arrays
+then stay in cache); below, all turns at once (fewer calls)."""
+
+
+def band_profiles(du: np.ndarray, dv: np.ndarray, axes: np.ndarray, seam_px: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Band profiles of a surface along each of ``axes`` (R, 2): ``(count, seam, t0, size)``.
+
+    Pixel ``p`` at offsets ``(du[p], dv[p])`` from the rectangle centre falls in bin
+    ``round(t - t0[r])`` of row ``r``, ``t = du * axes[r, 0] + dv * axes[r, 1]`` and ``t0[r]`` its
+    minimum; ``count`` (R, W) counts the surface's pixels per bin, ``seam`` (R, W) those among
+    ``seam_px`` (indices into ``du``), ``size`` (R,) the bins each row uses (W their maximum).
+    The same float64 operations either way, so one turn at a time gives the same numbers."""
+    n_rows = len(axes)
+    if du.size < _ROWWISE_MIN_PIXELS:
+        t = np.multiply(du[None, :], axes[:, :1])
+        t += np.multiply(dv[None, :], axes[:, 1:])
+        t0 = t.min(axis=1)
+        bins = _round_in_place(np.subtract(t, t0[:, None], out=t))  # round(t - t0)
+        size = bins.max(axis=1) + 1
+        width = int(size.max())
+        bins += (np.arange(n_rows) * width)[:, None]
+        count = np.bincount(bins.ravel(), minlength=n_rows * width).reshape(n_rows, width)
+        seam = np.bincount(bins[:, seam_px].ravel(), minlength=n_rows * width).reshape(n_rows, width)
+        return count, seam, t0, size
+    t = np.empty(du.size)
+    scratch = np.empty(du.size)
+    t0 = np.empty(n_rows)
+    rows_count: list[np.ndarray] = []
+    rows_seam: list[np.ndarray] = []
+    for r in range(n_rows):
+        np.multiply(du, axes[r, 0], out=t)
+        t += np.multiply(dv, axes[r, 1], out=scratch)
+        t0[r] = t.min()
+        bins = _round_in_place(np.subtract(t, t0[r], out=t))
+        rows_count.append(np.bincount(bins))
+        rows_seam.append(np.bincount(bins[seam_px], minlength=len(rows_count[-1])))
+    size = np.array([len(c) for c in rows_count], dtype=np.int64)
+    width = int(size.max())
+    count = np.zeros((n_rows, width), dtype=np.int64)
+    seam = np.zeros((n_rows, width), dtype=np.int64)
+    for r in range(n_rows):
+        count[r, :size[r]] = rows_count[r]
+        seam[r, :size[r]] = rows_seam[r]
+    return count, seam, t0, size
 
 
 def _equal_cuts_all(frac: np.ndarray, size: np.ndarray, k: int, extent: float, centre_bin: np.ndarray,

@@ -149,3 +149,27 @@ def test_a_cartons_own_flap_seam_is_no_joint_but_two_cartons_with_theirs_are_spl
     pix, part = split_at_seams(two, regions2, 1, FLAPS, F)
     assert int(part.max()) == 2
     assert min(_parts_match_truth(regions2, pix, part, truth2)) > 0.9
+
+
+def test_band_profiles_one_turn_at_a_time_equal_all_turns_at_once(monkeypatch):
+    """Large surfaces are binned one turn at a time (cache-sized arrays); the counts, seam counts,
+    offsets and sizes are the very numbers of binning every turn at once."""
+    import plugins.carton_seams as cs
+
+    rng = np.random.default_rng(3)
+    vv, uu = np.mgrid[0:180, 0:240]
+    keep = rng.random(vv.size) > 0.05  # a ragged surface
+    du = uu.ravel()[keep] - 119.5 + 0.25
+    dv = vv.ravel()[keep] - 89.5
+    seam_px = np.flatnonzero(rng.random(du.size) < 0.1)
+    turns = np.radians(np.arange(-1.5, 1.5 + 1e-9, 0.25))
+    axes = np.stack([np.cos(turns), np.sin(turns)], axis=1)
+    monkeypatch.setattr(cs, "_ROWWISE_MIN_PIXELS", 10**9)
+    at_once = cs.band_profiles(du.astype(np.float64), dv.astype(np.float64), axes, seam_px)
+    monkeypatch.setattr(cs, "_ROWWISE_MIN_PIXELS", 0)
+    per_turn = cs.band_profiles(du.astype(np.float64), dv.astype(np.float64), axes, seam_px)
+    for a, b in zip(at_once, per_turn, strict=True):
+        np.testing.assert_array_equal(a, b)
+    count, seam, _, size = per_turn
+    assert count.sum() == 13 * du.size and seam.sum() == 13 * seam_px.size
+    assert (size >= 240).all() and (seam <= count).all()
