@@ -95,6 +95,18 @@ def line_drop(med: np.ndarray, k: int) -> np.ndarray:
     return beside - med[k]
 
 
+def rows_line_medians(row_t: np.ndarray, w: np.ndarray, u: np.ndarray, s_t: float, s_w: float,
+                      gap_xy: np.ndarray, gap_h: np.ndarray) -> np.ndarray:
+    """:func:`line_medians` of the lines halfway between consecutive lattice rows (at positions
+    ``row_t`` along the unit axis ``u``, rows ``s_t`` apart), in bins of ``s_w`` along the lines
+    over the products' extent ``w`` (their coordinates across ``u``): (R - 1, B)."""
+    w_axis = np.array([-u[1], u[0]])
+    lines = 0.5 * (row_t[:-1] + row_t[1:])
+    w0 = float(w.min()) - 0.5 * s_w
+    n_bins = int(np.ceil((float(w.max()) + 0.5 * s_w - w0) / s_w))
+    return line_medians(gap_xy @ u, gap_xy @ w_axis, gap_h, lines, _BAND_REL * s_t, w0, s_w, n_bins)
+
+
 def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
     """Median film drop at each line between consecutive rows of a complete lattice.
@@ -126,11 +138,8 @@ def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.
     if (np.diff(t) <= 0).any() or not steps.size:
         return drop, bins  # no lattice along u
     s_t, s_w = float(np.median(np.diff(t))), float(np.median(steps))
-    lines = 0.5 * (t[:-1] + t[1:])
-    w0 = float(w.min()) - 0.5 * s_w
-    n_bins = int(np.ceil((float(w.max()) + 0.5 * s_w - w0) / s_w))
-    med = line_medians(gap_xy @ u, gap_xy @ w_axis, gap_h, lines, _BAND_REL * s_t, w0, s_w, n_bins)
-    for k in range(len(lines)):
+    med = rows_line_medians(t, w, u, s_t, s_w, gap_xy, gap_h)
+    for k in range(len(med)):
         d = line_drop(med, k)
         d = d[np.isfinite(d)]
         bins[k] = len(d)
@@ -175,13 +184,10 @@ def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h
         per_row = np.bincount(rows, minlength=n_rows)
         n_cols = int(rows_along(w, s_w).max()) + 1
         row_pos = np.array([t[rows == r].mean() for r in range(n_rows)])
-        lines = 0.5 * (row_pos[:-1] + row_pos[1:])
-        w0 = float(w.min()) - 0.5 * s_w
-        n_bins = int(np.ceil((float(w.max()) + 0.5 * s_w - w0) / s_w))
-        med = line_medians(gap_xy @ u, gap_xy @ w_axis, gap_h, lines, _BAND_REL * s_t, w0, s_w, n_bins)
+        med = rows_line_medians(row_pos, w, u, s_t, s_w, gap_xy, gap_h)
         for k in range(min_side_rows - 1, n_rows - min_side_rows):
             # line k lies between rows k and k + 1; its neighbours are lines k - 1 and k + 1
-            if k - 1 < 0 or k + 1 >= len(lines):
+            if k - 1 < 0 or k + 1 >= len(med):
                 continue
             if min(per_row[k], per_row[k + 1]) < _MIN_FULL_ROW * n_cols:
                 continue  # the rows either side of a joint are whole pack sides

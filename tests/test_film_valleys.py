@@ -65,6 +65,17 @@ def test_level_film_a_shallow_valley_or_small_parts_cut_nothing():
     assert best_valley_cut(xy3, pairs3, p3, h3, 0.004) is None
 
 
+def _lids_under_film(films: list, discs: list) -> tuple:
+    """Capture, regions and region ids of lids under film sheets: the film is no region, only
+    the lids are product tops."""
+    scene = sb.Scene(boxes=films, discs=discs)
+    cap = sb.render(scene, CAM)
+    labels = sb.label_image(scene, CAM)
+    labels[labels <= len(films)] = 0
+    regions = Regions.from_labels(labels, cap)
+    return cap, regions, tuple(int(r) for r in regions.ids)
+
+
 def _two_touching_packs(joint_groove_m: float, lid_noise_m: float = 0.0) -> tuple:
     """Two 4 x 4 can packs pressed together exactly aligned (lids r 30 mm at 66 mm), each under
     a film sheet 15 mm below the lids whose edges round down by ``joint_groove_m`` (a valley of
@@ -75,12 +86,7 @@ def _two_touching_packs(joint_groove_m: float, lid_noise_m: float = 0.0) -> tupl
     discs = [sb.Disc(d.x, d.y, d.radius_m, d.height_m + float(dz)) for d, dz in zip(discs, jitter, strict=True)]
     films = [sb.BoxTop(x, 0.0, 4 * CAN_S, 4 * CAN_S, TOP_H - 0.015, edge_radius_m=joint_groove_m)
              for x in (-half, half)]
-    scene = sb.Scene(boxes=films, discs=discs)
-    cap = sb.render(scene, CAM)
-    labels = sb.label_image(scene, CAM)
-    labels[labels <= len(films)] = 0  # the film is no region: only the lids are product tops
-    regions = Regions.from_labels(labels, cap)
-    return cap, regions, tuple(int(r) for r in regions.ids)
+    return _lids_under_film(films, discs)
 
 
 def test_grouper_cuts_packs_pressed_together_at_their_film_joint():
@@ -155,12 +161,7 @@ def _pack_beside_two_halves(film: str) -> tuple:
              "joint": [sb.BoxTop(x, 0.0, 2 * CAN_S, 4 * CAN_S, TOP_H - 0.015, edge_radius_m=0.02)
                        for x in (0.2 - CAN_S, 0.2 + CAN_S)],
              "none": []}[film]
-    scene = sb.Scene(boxes=films, discs=discs)
-    cap = sb.render(scene, CAM)
-    labels = sb.label_image(scene, CAM)
-    labels[labels <= len(films)] = 0  # the film is no region: only the lids are product tops
-    regions = Regions.from_labels(labels, cap)
-    return cap, regions, tuple(int(r) for r in regions.ids)
+    return _lids_under_film(films, discs)
 
 
 def test_film_level_along_a_joint_the_lattice_prior_proposes_keeps_the_pack_whole():
