@@ -82,6 +82,9 @@ routes:
                                  # of the lattice other packs of its spacing show (packs pressed together)
         lattice_min_support: 2   # ... shown by two packs at least (one pack seen in part is no pack size)
         lattice_min_side: 2      # ... and at least two products wide (a single row cuts no pack into rows)
+        lattice_outnumbered: true # ... also where other packs show its lattice, if a lattice that tiles it
+                                 # is shown by more packs (two 3 x 2 packs pressed together twice)
+        lattice_outnumbered_drop_m: 0.0015 # ... and the film along the joints lies 1.5 mm below the lines beside
         lattice_film_veto: true  # ... but not where the film seen along the proposed joints lies no lower than
                                  # the lines beside them (one pack's taut film is highest over its middle)
         fragment_max_rel: 0.35   # beyond the paper: tops closer than 0.35 x the spacing are pieces of one top

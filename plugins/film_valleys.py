@@ -33,7 +33,7 @@ _BAND_REL = 0.125
 """Half-width of a line's band, x the row spacing: the film dips most right at the joint."""
 _MIN_BIN_SAMPLES = 8
 """Gap points a bin needs for its median."""
-_MIN_BINS = 2
+MIN_BINS = 2
 """Bins with a median on the line and on a line beside it that a joint needs."""
 _MIN_FULL_ROW = 0.8
 """Share of the pack's columns each of the two rows beside a joint must hold."""
@@ -193,7 +193,7 @@ def best_valley_cut(xy: np.ndarray, pairs: np.ndarray, gap_xy: np.ndarray, gap_h
                 continue  # the rows either side of a joint are whole pack sides
             drop = line_drop(med, k)
             valid = np.isfinite(drop)
-            if valid.sum() < _MIN_BINS:
+            if valid.sum() < MIN_BINS:
                 continue
             d = drop[valid]
             depth = float(np.median(d))

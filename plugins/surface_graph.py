@@ -46,7 +46,9 @@ median cut left alone among candidate edges to two or more tops and links the la
 ``film_valley_split`` then cuts a pack along a lattice line where the film seen between its
 products dips (two packs pressed together, :mod:`plugins.film_valleys`); ``layer_normal:
 scene_up`` judges the layer planes of step 2 against the floor's normal; ``lattice_prior`` splits
-a pack whose lattice is a whole multiple of the lattice other packs show, last.
+a pack whose lattice is a whole multiple of the lattice other packs show, last (with
+``lattice_outnumbered`` also a pack size other packs show, where more packs show the smaller
+lattice and the film confirms the joint).
 
 Each :class:`Group` carries ``info``: ``spacing_m`` (median centre spacing of its kept edges;
 for a pack without edges, the median spacing of its layer, else the top's equivalent
@@ -76,7 +78,7 @@ from framework.registry import StageRegistry
 from framework.robust import MAD_TO_SIGMA
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
-from plugins.film_valleys import film_valley_split, joint_drops, off_products
+from plugins.film_valleys import MIN_BINS, film_valley_split, joint_drops, off_products
 from plugins.pack_rows import plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
@@ -400,6 +402,15 @@ class SurfaceGraphGrouper(Stage):
         whose complete lattice is a whole multiple of the lattice that the other packs of its
         spacing show (e.g. 3 x 4 = two 3 x 2) is split into those packs: packs pressed together
         without a gap, which the centre spacing alone cannot tell apart."""
+        lattice_outnumbered: bool = False
+        """Beyond the paper: ... and also a pack whose lattice other packs show (a pack size, else)
+        when a lattice that tiles it is shown by more packs still (two of the common 3 x 2 packs
+        pressed together twice in one layer show a 6 x 2 twice), if the film confirms the joints:
+        seen along them (in two bins of a joint at least) and, in the median over the joints,
+        ``lattice_outnumbered_drop_m`` or more below the lines one row to either side."""
+        lattice_outnumbered_drop_m: float = Field(default=0.0015, ge=0.0, le=0.1)
+        """Film drop along the joints that ``lattice_outnumbered`` asks for, metres: the lattice
+        names the lines, so less than the ``film_valley_min_drop_m`` that finds a joint alone."""
         lattice_film_veto: bool = False
         """Beyond the paper: ... but not where the film seen between the products along the
         joints the split proposes lies, in the median, no lower than along the lines one row to
@@ -791,11 +802,13 @@ class SurfaceGraphGrouper(Stage):
         """Split packs whose complete lattice is a whole multiple of the lattice most other packs
         of the same spacing show (see ``lattice_prior``); with ``lattice_film_veto`` (and the
         capture, its regions, the input top ids and the focal length given) not where the film
-        seen along a proposed joint lies level with or above the lines beside it."""
+        seen along a proposed joint lies level with or above the lines beside it; with
+        ``lattice_outnumbered`` (and the same inputs) also packs of a lattice other packs show,
+        where the film confirms the joints."""
         p = self.params
         cache: dict[str, np.ndarray] = {}
-        film = (capture, regions, ids) if p.lattice_film_veto and capture is not None and regions is not None \
-            and ids is not None and focal_px > 0 else None  # what the film veto reads
+        film = (capture, regions, ids) if capture is not None and regions is not None \
+            and ids is not None and focal_px > 0 else None  # what the film tests read
         lat = [pack_lattice(centres[split.nodes], g.info["spacing_m"], plane_n)
                for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
         spacing = np.array([g.info["spacing_m"] for g in groups])
@@ -803,20 +816,23 @@ class SurfaceGraphGrouper(Stage):
         out_m: list[float] = []
         out_t: list[float] = []
         for i, g in enumerate(groups):
-            parts = None
+            parts, shown = None, 0
             if lat[i] is not None:
                 same = [j for j in range(len(groups)) if j != i and lat[j] is not None
                         and abs(spacing[j] - spacing[i]) <= max(p.tolerance_floor_m, p.tolerance_rel * spacing[i])]
                 shapes = [tuple(sorted(lat[j][0])) for j in same]
-                # a lattice that another pack shows is a pack size, not packs pressed together
-                if tuple(sorted(lat[i][0])) not in shapes:
+                # a lattice that another pack shows is a pack size, not packs pressed together,
+                # unless (lattice_outnumbered) a lattice that tiles it is shown more often
+                shown = shapes.count(tuple(sorted(lat[i][0])))
+                if shown == 0 or (p.lattice_outnumbered and film is not None):
                     units = sorted({u for u in shapes if u[0] * u[1] >= 2 and u[0] >= p.lattice_min_side
-                                    and shapes.count(u) >= p.lattice_min_support},
+                                    and shapes.count(u) >= p.lattice_min_support and shapes.count(u) > shown},
                                    key=lambda d: -(d[0] * d[1]))
-                    parts = lattice_split(lat[i][0], lat[i][1], units)
-            if parts is not None and film is not None \
-                    and self.film_denies_joints(g, packs[i][2], lat[i][1], parts, *film, focal_px, cache):
-                parts = None
+                    for cand in lattice_splits(lat[i][0], lat[i][1], units):
+                        if film is None or not (shown or p.lattice_film_veto) \
+                                or self.film_allows(g, packs[i][2], lat[i][1], cand, shown > 0, film, focal_px, cache):
+                            parts = cand
+                            break
             if parts is None:
                 out_g.append(g)
                 out_m.append(medians[i])
@@ -836,15 +852,29 @@ class SurfaceGraphGrouper(Stage):
                 out_t.append(tolerances[i])
         return out_g, out_m, out_t
 
-    def film_denies_joints(self, g: Group, plane_n: np.ndarray, idx: np.ndarray, parts: np.ndarray,
-                           capture: Capture, regions: Regions, ids: np.ndarray, focal_px: float,
-                           cache: dict[str, np.ndarray]) -> bool:
-        """Whether the film seen along the joints of a lattice-prior split (``parts`` per product,
-        lattice indices ``idx``) lies no lower than along the lines one row to either side: the
-        median over the joints seen of each joint's median drop over its bins
-        (:func:`plugins.film_valleys.joint_drops`) is 0 or less. The films of two packs pressed
-        together wrap down into their joint; one taut film is highest over a pack's middle.
-        Joints with no film seen along them deny nothing."""
+    def film_allows(self, g: Group, plane_n: np.ndarray, idx: np.ndarray, parts: np.ndarray, confirm: bool,
+                    film: tuple[Capture, Regions, np.ndarray], focal_px: float, cache: dict[str, np.ndarray]) -> bool:
+        """Whether the film lets a lattice-prior split stand (:meth:`joint_film_drops`): with
+        ``confirm`` (a pack size seen elsewhere, ``lattice_outnumbered``) the film must be seen
+        along the joints, in ``MIN_BINS`` bins of a joint at least, and lie in the median over
+        them ``lattice_outnumbered_drop_m`` or more below the lines beside them; else
+        (``lattice_film_veto``) it must not lie, in the median over the joints seen, level with
+        or above them."""
+        drop, bins = self.joint_film_drops(g, plane_n, idx, parts, *film, focal_px, cache)
+        if confirm:
+            seen = bins >= MIN_BINS
+            return bool(seen.any() and np.median(drop[seen]) >= self.params.lattice_outnumbered_drop_m)
+        seen = bins > 0
+        return not (seen.any() and np.median(drop[seen]) <= 0)
+
+    def joint_film_drops(self, g: Group, plane_n: np.ndarray, idx: np.ndarray, parts: np.ndarray,
+                         capture: Capture, regions: Regions, ids: np.ndarray, focal_px: float,
+                         cache: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """``(drop, bins)`` per joint of a lattice-prior split (``parts`` per product, lattice
+        indices ``idx``): how far the film seen along it lies below the lines one row to either
+        side, the median over its bins (:func:`plugins.film_valleys.joint_drops`; NaN with no bin),
+        and how many bins that is. The films of two packs pressed together wrap down into their
+        joint; one taut film is highest over a pack's middle."""
         product = np.asarray(g.info["product_index"])
         first = np.unique(product, return_index=True)[1]
         c = np.asarray(g.info["centres_m"])[first]
@@ -861,8 +891,7 @@ class SurfaceGraphGrouper(Stage):
         part_of_row = parts[order][np.unique(rows[order], return_index=True)[1]]
         joints = np.flatnonzero(np.diff(part_of_row) != 0)  # line k lies between rows k and k + 1
         drop, bins = joint_drops(xy, rows, gap_xy[off], height[off])
-        seen = joints[bins[joints] > 0]
-        return bool(seen.size and np.median(drop[seen]) <= 0)
+        return drop[joints], bins[joints]
 
     def merge_fragments(self, nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, pairs: np.ndarray,
                         lengths: np.ndarray, members: dict[int, np.ndarray]) -> np.ndarray:
@@ -971,9 +1000,10 @@ def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
     return dims, np.stack([ia, ib], axis=1)
 
 
-def lattice_split(dims: tuple[int, int], idx: np.ndarray, units: list[tuple[int, int]]) -> np.ndarray | None:
-    """Part index per product when a ``dims`` lattice is a whole multiple (>= 2) of one of the
-    ``units`` (sorted dims, largest first) along one axis; None when none fits.
+def lattice_splits(dims: tuple[int, int], idx: np.ndarray, units: list[tuple[int, int]]) -> list[np.ndarray]:
+    """Part index per product for each way a ``dims`` lattice is a whole multiple (>= 2) of one
+    of the ``units`` (sorted dims, largest first) along one axis, in that order (a square
+    lattice, e.g. 4 x 4 of 2 x 4, can be cut along either axis); empty when none fits.
 
     Parameters
     ----------
@@ -982,13 +1012,15 @@ def lattice_split(dims: tuple[int, int], idx: np.ndarray, units: list[tuple[int,
     units : candidate pack lattices as sorted (small, large) pairs.
     """
     na, nb = dims
+    out: list[np.ndarray] = []
+    seen: set[tuple[int, int]] = set()  # (axis, unit length along it)
     for u in units:
-        for ua, ub in {u, u[::-1]}:
-            if nb == ub and na % ua == 0 and na // ua >= 2:
-                return idx[:, 0] // ua
-            if na == ua and nb % ub == 0 and nb // ub >= 2:
-                return idx[:, 1] // ub
-    return None
+        for ua, ub in sorted({u, u[::-1]}):
+            for axis, n, m, along, across in ((0, na, nb, ua, ub), (1, nb, na, ub, ua)):
+                if m == across and n % along == 0 and n // along >= 2 and (axis, along) not in seen:
+                    seen.add((axis, along))
+                    out.append(idx[:, axis] // along)
+    return out
 
 
 def _sub_edges(nodes: np.ndarray, pairs: np.ndarray, lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

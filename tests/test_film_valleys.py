@@ -180,3 +180,40 @@ def test_film_level_along_a_joint_the_lattice_prior_proposes_keeps_the_pack_whol
         if film == "taut":  # the whole pack, centred where it stands
             whole = max(out.groups, key=lambda g: len(g.region_ids))
             np.testing.assert_allclose(np.asarray(whole.info["centres_m"])[:, :2].mean(axis=0), [0.2, 0.0], atol=0.003)
+
+
+def _two_lattices_beside_three_packs(film: str) -> tuple:
+    """Three 2 x 4 packs of cans standing apart and two 4 x 4 lattices of the same cans (each
+    shows the other's size, the 2 x 4 is shown more often), film 15 mm below the lids as in
+    :func:`_pack_beside_two_halves`: ``joint`` each lattice two packs whose films round down into
+    their joint, ``taut`` each one pack under one film, ``none`` no film seen."""
+    discs = [d for y in (-0.3, 0.0, 0.3) for d in sb.pack(-0.3, y, 2, 4, CAN_S, 0.03, TOP_H)]
+    films = []
+    for y in (-0.17, 0.17):
+        discs += sb.pack(0.25, y, 4, 4, CAN_S, 0.03, TOP_H)
+        films += {"taut": [sb.BoxTop(0.25, y, 4 * CAN_S, 4 * CAN_S, TOP_H - 0.017),
+                           sb.BoxTop(0.25, y, CAN_S, 4 * CAN_S, TOP_H - 0.015)],
+                  "joint": [sb.BoxTop(x, y, 2 * CAN_S, 4 * CAN_S, TOP_H - 0.015, edge_radius_m=0.02)
+                            for x in (0.25 - CAN_S, 0.25 + CAN_S)],
+                  "none": []}[film]
+    return _lids_under_film(films, discs)
+
+
+def test_a_pack_size_that_more_packs_tile_splits_where_the_film_confirms_its_joint():
+    """Beyond the paper: each 4 x 4 lattice is a size another pack shows, so the lattice prior
+    keeps it whole; with ``lattice_outnumbered`` the 2 x 4 (shown three times) splits it in two,
+    but only where the film seen along the joint lies lower than the lines beside it."""
+    base = SurfaceGraphGrouper.Params(lattice_prior=True, lattice_min_support=2, lattice_film_veto=True)
+    more = base.model_copy(update={"lattice_outnumbered": True})
+    for film, with_rule in (("joint", [8] * 7), ("taut", [8, 8, 8, 16, 16]), ("none", [8, 8, 8, 16, 16])):
+        cap, regions, ids = _two_lattices_beside_three_packs(film)
+        sizes = sorted(len(g.region_ids) for g in SurfaceGraphGrouper(base, seed=0).group(cap, regions, ids).groups)
+        assert sizes == [8, 8, 8, 16, 16], film
+        out = SurfaceGraphGrouper(more, seed=0).group(cap, regions, ids)
+        assert sorted(len(g.region_ids) for g in out.groups) == with_rule, film
+        if film == "joint":  # each half a 2 x 4 block beside the joint at x = 0.25
+            for g in out.groups:
+                c = np.asarray(g.info["centres_m"])
+                if c[:, 0].mean() > 0:
+                    assert abs(abs(c[:, 0].mean() - 0.25) - CAN_S) < 0.004
+                    assert np.ptp(c[:, 0]) < 1.5 * CAN_S and np.ptp(c[:, 1]) > 2.5 * CAN_S

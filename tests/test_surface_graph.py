@@ -9,7 +9,7 @@ import scene_builder as sb
 from framework.geometry import scene_up
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.types import Regions
-from plugins.surface_graph import SurfaceGraphGrouper, link_pairs, near_neighbour_mask, plane_ransac
+from plugins.surface_graph import SurfaceGraphGrouper, lattice_splits, link_pairs, near_neighbour_mask, plane_ransac
 
 CAM = sb.camera(320, 256, fx=500.0)
 BOTTLE_S, CAN_S = 0.08, 0.066
@@ -200,9 +200,21 @@ def test_lattice_prior_keeps_a_pack_size_that_another_pack_shows():
     scene = sb.Scene(discs=a + b + c)
     cap = sb.render(scene, cam)
     regions = Regions.from_labels(sb.label_image(scene, cam), cap)
-    out = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(lattice_prior=True)).group(
-        cap, regions, tuple(int(r) for r in regions.ids))
-    assert sorted(len(g.region_ids) for g in out.groups) == [6, 12, 12]
+    for outnumbered in (False, True):  # the 2x3 is shown once, no more often than each 2x6 shows the other
+        params = SurfaceGraphGrouper.Params(lattice_prior=True, lattice_outnumbered=outnumbered)
+        out = SurfaceGraphGrouper(params).group(cap, regions, tuple(int(r) for r in regions.ids))
+        assert sorted(len(g.region_ids) for g in out.groups) == [6, 12, 12]
+
+
+def test_lattice_splits_lists_every_axis_a_unit_tiles():
+    idx = np.array([(a, b) for a in range(4) for b in range(4)])
+    square = lattice_splits((4, 4), idx, [(2, 4)])  # 4 x 4 of 2 x 4: cut across either axis
+    assert [np.bincount(p).tolist() for p in square] == [[8, 8], [8, 8]]
+    assert (square[0] == idx[:, 0] // 2).all() and (square[1] == idx[:, 1] // 2).all()
+    idx = np.array([(a, b) for a in range(6) for b in range(2)])
+    long = lattice_splits((6, 2), idx, [(2, 3), (2, 2)])  # largest unit first, then the next
+    assert [np.bincount(p).tolist() for p in long] == [[6, 6], [4, 4, 4]]
+    assert lattice_splits((6, 2), idx, [(2, 6), (3, 4)]) == []  # a unit as large as the pack, or none fits
 
 
 @pytest.mark.parametrize("min_side,sizes", [(1, [3, 3, 3, 3, 3]), (2, [3, 12])])
