@@ -854,27 +854,38 @@ class SurfaceGraphGrouper(Stage):
 
     def film_allows(self, g: Group, plane_n: np.ndarray, idx: np.ndarray, parts: np.ndarray, confirm: bool,
                     film: tuple[Capture, Regions, np.ndarray], focal_px: float, cache: dict[str, np.ndarray]) -> bool:
-        """Whether the film lets a lattice-prior split stand (:meth:`joint_film_drops`): with
-        ``confirm`` (a pack size seen elsewhere, ``lattice_outnumbered``) the film must be seen
-        along the joints, in ``MIN_BINS`` bins of a joint at least, and lie in the median over
-        them ``lattice_outnumbered_drop_m`` or more below the lines beside them; else
-        (``lattice_film_veto``) it must not lie, in the median over the joints seen, level with
-        or above them."""
-        drop, bins = self.joint_film_drops(g, plane_n, idx, parts, *film, focal_px, cache)
+        """Whether the film lets a lattice-prior split (``parts`` per product, lattice indices
+        ``idx``) stand: with ``confirm`` (:meth:`film_confirms`) the film must show its joints;
+        else (``lattice_film_veto``) it must not lie, in the median over the joints seen, level
+        with or above the lines beside them (:meth:`line_film_drops`)."""
+        axis = 0 if len(np.unique(parts[idx[:, 1] == idx[0, 1]])) > 1 else 1  # the axis the parts follow
+        rows = idx[:, axis]
+        order = np.argsort(rows, kind="stable")
+        part_of_row = parts[order][np.unique(rows[order], return_index=True)[1]]
+        joints = np.flatnonzero(np.diff(part_of_row) != 0)  # line k lies between rows k and k + 1
+        drop, bins = self.line_film_drops(g, plane_n, [rows], film, focal_px, cache)[0]
         if confirm:
-            seen = bins >= MIN_BINS
-            return bool(seen.any() and np.median(drop[seen]) >= self.params.lattice_outnumbered_drop_m)
-        seen = bins > 0
-        return not (seen.any() and np.median(drop[seen]) <= 0)
+            return self.film_confirms(drop[joints], bins[joints])
+        seen = bins[joints] > 0
+        return not (seen.any() and np.median(drop[joints][seen]) <= 0)
 
-    def joint_film_drops(self, g: Group, plane_n: np.ndarray, idx: np.ndarray, parts: np.ndarray,
-                         capture: Capture, regions: Regions, ids: np.ndarray, focal_px: float,
-                         cache: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-        """``(drop, bins)`` per joint of a lattice-prior split (``parts`` per product, lattice
-        indices ``idx``): how far the film seen along it lies below the lines one row to either
-        side, the median over its bins (:func:`plugins.film_valleys.joint_drops`; NaN with no bin),
-        and how many bins that is. The films of two packs pressed together wrap down into their
-        joint; one taut film is highest over a pack's middle."""
+    def film_confirms(self, drop: np.ndarray, bins: np.ndarray) -> bool:
+        """Whether the film shows a split's joints (their ``drop`` and ``bins`` from
+        :meth:`line_film_drops`): seen along them, in ``MIN_BINS`` bins of a joint at least, and
+        in the median over those ``lattice_outnumbered_drop_m`` or more below the lines beside."""
+        seen = bins >= MIN_BINS
+        return bool(seen.any() and np.median(drop[seen]) >= self.params.lattice_outnumbered_drop_m)
+
+    def line_film_drops(self, g: Group, plane_n: np.ndarray, rows: list[np.ndarray],
+                        film: tuple[Capture, Regions, np.ndarray], focal_px: float,
+                        cache: dict[str, np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+        """``(drop, bins)`` per line between consecutive rows of a pack, for each ``rows`` (a row
+        index per product along one lattice axis): how far the film seen along the line lies
+        below the lines one row to either side, the median over its bins
+        (:func:`plugins.film_valleys.joint_drops`; NaN with no bin), and how many bins that is.
+        The films of two packs pressed together wrap down into their joint; one taut film is
+        highest over a pack's middle. ``film``: the capture, its regions and the input top ids."""
+        capture, regions, ids = film
         product = np.asarray(g.info["product_index"])
         first = np.unique(product, return_index=True)[1]
         c = np.asarray(g.info["centres_m"])[first]
@@ -885,13 +896,7 @@ class SurfaceGraphGrouper(Stage):
         basis = np.stack([e1, e2], axis=1)
         xy, gap_xy = (c - c.mean(axis=0)) @ basis, (pts - c.mean(axis=0)) @ basis
         off = off_products(gap_xy, xy, 0.5 * float(g.info["spacing_m"]))
-        axis = 0 if len(np.unique(parts[idx[:, 1] == idx[0, 1]])) > 1 else 1  # the axis the parts follow
-        rows = idx[:, axis]
-        order = np.argsort(rows, kind="stable")
-        part_of_row = parts[order][np.unique(rows[order], return_index=True)[1]]
-        joints = np.flatnonzero(np.diff(part_of_row) != 0)  # line k lies between rows k and k + 1
-        drop, bins = joint_drops(xy, rows, gap_xy[off], height[off])
-        return drop[joints], bins[joints]
+        return [joint_drops(xy, r, gap_xy[off], height[off]) for r in rows]
 
     def merge_fragments(self, nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, pairs: np.ndarray,
                         lengths: np.ndarray, members: dict[int, np.ndarray]) -> np.ndarray:
