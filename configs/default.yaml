@@ -85,6 +85,8 @@ routes:
         lattice_outnumbered: true # ... also where other packs show its lattice, if a lattice that tiles it
                                  # is shown by more packs (two 3 x 2 packs pressed together twice)
         lattice_outnumbered_drop_m: 0.0015 # ... and the film along the joints lies 1.5 mm below the lines beside
+        lattice_partial: true    # ... and a lattice with empty sites (tops under an item standing on it) cut
+                                 # into blocks of a lattice other packs show, where the film confirms the joints
         lattice_film_veto: true  # ... but not where the film seen along the proposed joints lies no lower than
                                  # the lines beside them (one pack's taut film is highest over its middle)
         fragment_max_rel: 0.35   # beyond the paper: tops closer than 0.35 x the spacing are pieces of one top

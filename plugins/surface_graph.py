@@ -411,6 +411,13 @@ class SurfaceGraphGrouper(Stage):
         lattice_outnumbered_drop_m: float = Field(default=0.0015, ge=0.0, le=0.1)
         """Film drop along the joints that ``lattice_outnumbered`` asks for, metres: the lattice
         names the lines, so less than the ``film_valley_min_drop_m`` that finds a joint alone."""
+        lattice_partial: bool = False
+        """Beyond the paper: a pack whose lattice has empty sites (tops hidden under an item
+        standing on it or missed, packs merged in an L) is cut into blocks of a lattice that
+        other packs show (more often than its own extent, if any shows that), tiled from its
+        corner, where the film confirms the blocks' joints as for ``lattice_outnumbered``: each
+        complete block becomes a pack, the tops of the incomplete blocks stay one group (which
+        the pose stage refuses as covered where an item stands on it)."""
         lattice_film_veto: bool = False
         """Beyond the paper: ... but not where the film seen between the products along the
         joints the split proposes lies, in the median, no lower than along the lines one row to
@@ -804,53 +811,117 @@ class SurfaceGraphGrouper(Stage):
         capture, its regions, the input top ids and the focal length given) not where the film
         seen along a proposed joint lies level with or above the lines beside it; with
         ``lattice_outnumbered`` (and the same inputs) also packs of a lattice other packs show,
-        where the film confirms the joints."""
+        where the film confirms the joints; then, with ``lattice_partial``, packs whose lattice
+        has empty sites, by the lattices the packs show after those splits."""
         p = self.params
         cache: dict[str, np.ndarray] = {}
         film = (capture, regions, ids) if capture is not None and regions is not None \
             and ids is not None and focal_px > 0 else None  # what the film tests read
-        lat = [pack_lattice(centres[split.nodes], g.info["spacing_m"], plane_n)
-               for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
+        sites = [lattice_sites(centres[split.nodes], g.info["spacing_m"], plane_n)
+                 for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
+        dims = [s[0] if s is not None and s[0][0] * s[0][1] == len(split.nodes) else None  # complete lattices
+                for s, (split, _, _) in zip(sites, packs, strict=True)]
         spacing = np.array([g.info["spacing_m"] for g in groups])
-        out_g: list[Group] = []
-        out_m: list[float] = []
-        out_t: list[float] = []
+        # (group, median, tolerance, complete lattice dims, lattice with empty sites, plane normal)
+        out: list[tuple[Group, float, float, tuple[int, int] | None, tuple | None, np.ndarray]] = []
         for i, g in enumerate(groups):
-            parts, shown = None, 0
-            if lat[i] is not None:
-                same = [j for j in range(len(groups)) if j != i and lat[j] is not None
-                        and abs(spacing[j] - spacing[i]) <= max(p.tolerance_floor_m, p.tolerance_rel * spacing[i])]
-                shapes = [tuple(sorted(lat[j][0])) for j in same]
+            plane_n = packs[i][2]
+            parts = None
+            if dims[i] is not None:
                 # a lattice that another pack shows is a pack size, not packs pressed together,
                 # unless (lattice_outnumbered) a lattice that tiles it is shown more often
-                shown = shapes.count(tuple(sorted(lat[i][0])))
+                shown = self._shapes(i, dims, spacing).count(tuple(sorted(dims[i])))
                 if shown == 0 or (p.lattice_outnumbered and film is not None):
-                    units = sorted({u for u in shapes if u[0] * u[1] >= 2 and u[0] >= p.lattice_min_side
-                                    and shapes.count(u) >= p.lattice_min_support and shapes.count(u) > shown},
-                                   key=lambda d: -(d[0] * d[1]))
-                    for cand in lattice_splits(lat[i][0], lat[i][1], units):
+                    for cand in lattice_splits(dims[i], sites[i][1], self._units(i, dims, spacing, shown)):
                         if film is None or not (shown or p.lattice_film_veto) \
-                                or self.film_allows(g, packs[i][2], lat[i][1], cand, shown > 0, film, focal_px, cache):
+                                or self.film_allows(g, plane_n, sites[i][1], cand, shown > 0, film, focal_px, cache):
                             parts = cand
                             break
             if parts is None:
-                out_g.append(g)
-                out_m.append(medians[i])
-                out_t.append(tolerances[i])
+                out.append((g, medians[i], tolerances[i], dims[i], None if dims[i] else sites[i], plane_n))
                 continue
-            rid = np.array(g.region_ids)
-            cen = np.asarray(g.info["centres_m"])
-            part_of_region = parts[g.info["product_index"]]
-            for k in np.unique(parts):
-                sel = part_of_region == k
-                info = dict(g.info)
-                info["centres_m"] = cen[sel].copy()
-                info["product_index"] = np.unique(g.info["product_index"][sel], return_inverse=True)[1]
-                info["split_by"] = "lattice_prior"
-                out_g.append(Group(region_ids=tuple(int(r) for r in rid[sel]), info=info))
-                out_m.append(medians[i])
-                out_t.append(tolerances[i])
-        return out_g, out_m, out_t
+            for part, sel in self._parts(g, parts):
+                idx = sites[i][1][sel]
+                out.append((part, medians[i], tolerances[i], tuple(int(v) for v in np.ptp(idx, axis=0) + 1), None,
+                            plane_n))
+        if p.lattice_partial and film is not None:
+            done = list(out)
+            out = []
+            part_dims = [e[3] for e in done]
+            part_spacing = np.array([e[0].info["spacing_m"] for e in done])
+            for i, (g, med, tol, d, partial, plane_n) in enumerate(done):
+                parts = None
+                if partial is not None:  # its extent, where other packs show it, is a pack size as above
+                    shown = self._shapes(i, part_dims, part_spacing).count(tuple(sorted(partial[0])))
+                    parts = self.partial_split(g, plane_n, partial, self._units(i, part_dims, part_spacing, shown),
+                                               film, focal_px, cache)
+                if parts is None:
+                    out.append((g, med, tol, d, partial, plane_n))
+                else:
+                    out.extend((part, med, tol, None, None, plane_n) for part, _ in self._parts(g, parts))
+        return [e[0] for e in out], [e[1] for e in out], [e[2] for e in out]
+
+    @staticmethod
+    def _parts(g: Group, parts: np.ndarray) -> list[tuple[Group, np.ndarray]]:
+        """Group ``g`` split by ``parts`` (a part index per product): each part's group and a
+        mask of its products."""
+        rid = np.array(g.region_ids)
+        cen = np.asarray(g.info["centres_m"])
+        part_of_region = parts[g.info["product_index"]]
+        out = []
+        for k in np.unique(parts):
+            sel = part_of_region == k
+            info = dict(g.info)
+            info["centres_m"] = cen[sel].copy()
+            info["product_index"] = np.unique(g.info["product_index"][sel], return_inverse=True)[1]
+            info["split_by"] = "lattice_prior"
+            out.append((Group(region_ids=tuple(int(r) for r in rid[sel]), info=info), parts == k))
+        return out
+
+    def _shapes(self, i: int, dims: list[tuple[int, int] | None], spacing: np.ndarray) -> list[tuple[int, int]]:
+        """Sorted complete lattice ``dims`` of the other packs of pack ``i``'s spacing."""
+        p = self.params
+        tol = max(p.tolerance_floor_m, p.tolerance_rel * spacing[i])
+        return [tuple(sorted(d)) for j, d in enumerate(dims)
+                if j != i and d is not None and abs(spacing[j] - spacing[i]) <= tol]
+
+    def _units(self, i: int, dims: list[tuple[int, int] | None], spacing: np.ndarray, shown: int
+               ) -> list[tuple[int, int]]:
+        """Pack lattices that may split pack ``i`` (largest first): shown by ``lattice_min_support``
+        other packs of its spacing and more often than ``shown``, ``lattice_min_side`` wide."""
+        p = self.params
+        shapes = self._shapes(i, dims, spacing)
+        return sorted({u for u in shapes if u[0] * u[1] >= 2 and u[0] >= p.lattice_min_side
+                       and shapes.count(u) >= p.lattice_min_support and shapes.count(u) > shown},
+                      key=lambda d: -(d[0] * d[1]))
+
+    def partial_split(self, g: Group, plane_n: np.ndarray, sites: tuple[tuple[int, int], np.ndarray],
+                      units: list[tuple[int, int]], film: tuple[Capture, Regions, np.ndarray], focal_px: float,
+                      cache: dict[str, np.ndarray]) -> np.ndarray | None:
+        """Part per product of a pack whose lattice has empty sites (``lattice_partial``): the
+        first tiling into ``units`` blocks (:func:`block_tilings`) that leaves a complete block
+        and whose joints, along both axes, the film confirms (:meth:`film_confirms`, the empty
+        sites' surroundings left out: a product whose top was missed may stand there, and its
+        lid, below the tops, is no film); each complete block is a part, the incomplete blocks
+        one more. None when none qualifies."""
+        (na, nb), idx = sites
+        product = np.asarray(g.info["product_index"])
+        c = np.asarray(g.info["centres_m"])[np.unique(product, return_index=True)[1]]
+        lines = None
+        for block, (ua, ub) in block_tilings((na, nb), idx, units):
+            full = np.bincount(block, minlength=(na // ua) * (nb // ub)) == ua * ub
+            if not full.any():
+                continue
+            if lines is None:
+                lines = self.line_film_drops(g, plane_n, [idx[:, 0], idx[:, 1]], film, focal_px, cache,
+                                             empty_site_centres(c, idx, (na, nb)))
+            joints = [(np.arange(len(d)) + 1) % u == 0 for (d, _), u in zip(lines, (ua, ub), strict=True)]
+            drop = np.concatenate([d[j] for (d, _), j in zip(lines, joints, strict=True)])
+            bins = np.concatenate([b[j] for (_, b), j in zip(lines, joints, strict=True)])
+            if self.film_confirms(drop, bins):
+                rank = np.cumsum(full) - 1
+                return np.where(full[block], rank[block], int(full.sum()))
+        return None
 
     def film_allows(self, g: Group, plane_n: np.ndarray, idx: np.ndarray, parts: np.ndarray, confirm: bool,
                     film: tuple[Capture, Regions, np.ndarray], focal_px: float, cache: dict[str, np.ndarray]) -> bool:
@@ -878,13 +949,16 @@ class SurfaceGraphGrouper(Stage):
 
     def line_film_drops(self, g: Group, plane_n: np.ndarray, rows: list[np.ndarray],
                         film: tuple[Capture, Regions, np.ndarray], focal_px: float,
-                        cache: dict[str, np.ndarray]) -> list[tuple[np.ndarray, np.ndarray]]:
+                        cache: dict[str, np.ndarray], empty_sites: np.ndarray | None = None,
+                        ) -> list[tuple[np.ndarray, np.ndarray]]:
         """``(drop, bins)`` per line between consecutive rows of a pack, for each ``rows`` (a row
         index per product along one lattice axis): how far the film seen along the line lies
         below the lines one row to either side, the median over its bins
         (:func:`plugins.film_valleys.joint_drops`; NaN with no bin), and how many bins that is.
         The films of two packs pressed together wrap down into their joint; one taut film is
-        highest over a pack's middle. ``film``: the capture, its regions and the input top ids."""
+        highest over a pack's middle. ``film``: the capture, its regions and the input top ids;
+        points within half a spacing of an ``empty_sites`` position ((M, 3): a lattice site
+        without a top, whose product may stand there with its top missed) are no film either."""
         capture, regions, ids = film
         product = np.asarray(g.info["product_index"])
         first = np.unique(product, return_index=True)[1]
@@ -895,7 +969,8 @@ class SurfaceGraphGrouper(Stage):
         e1, e2 = plane_axes(plane_n)
         basis = np.stack([e1, e2], axis=1)
         xy, gap_xy = (c - c.mean(axis=0)) @ basis, (pts - c.mean(axis=0)) @ basis
-        off = off_products(gap_xy, xy, 0.5 * float(g.info["spacing_m"]))
+        sites_xy = xy if empty_sites is None else np.vstack([xy, (empty_sites - c.mean(axis=0)) @ basis])
+        off = off_products(gap_xy, sites_xy, 0.5 * float(g.info["spacing_m"]))
         return [joint_drops(xy, r, gap_xy[off], height[off]) for r in rows]
 
     def merge_fragments(self, nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, pairs: np.ndarray,
@@ -971,11 +1046,11 @@ def small_tops(nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, member
     return nodes[area < min_rel * area[near].min(axis=1)]
 
 
-def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
-                 ) -> tuple[tuple[int, int], np.ndarray] | None:
+def lattice_sites(centres: np.ndarray, spacing: float, plane_n: np.ndarray
+                  ) -> tuple[tuple[int, int], np.ndarray] | None:
     """Lattice of a pack's product centres: ``((n_a, n_b), (K, 2) int indices)`` along the axes
-    of their minimum-area rectangle in the pack's plane, or None unless every lattice site holds
-    exactly one product (a complete rectangular pack).
+    of their minimum-area rectangle in the pack's plane, or None unless every centre sits on a
+    site of its own (within a quarter spacing); sites may be empty (tops hidden or missed).
 
     Parameters
     ----------
@@ -996,13 +1071,50 @@ def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
     b = xy @ np.array([-np.sin(th), np.cos(th)])
     ia = np.round((a - a.min()) / spacing).astype(np.int64)
     ib = np.round((b - b.min()) / spacing).astype(np.int64)
-    # every centre must sit on its site (within a quarter spacing) and every site be filled once
     if np.abs((a - a.min()) / spacing - ia).max() > 0.25 or np.abs((b - b.min()) / spacing - ib).max() > 0.25:
         return None
-    dims = (int(ia.max()) + 1, int(ib.max()) + 1)
-    if dims[0] * dims[1] != k or len(set(zip(ia.tolist(), ib.tolist(), strict=True))) != k:
+    if len(set(zip(ia.tolist(), ib.tolist(), strict=True))) != k:
         return None
-    return dims, np.stack([ia, ib], axis=1)
+    return (int(ia.max()) + 1, int(ib.max()) + 1), np.stack([ia, ib], axis=1)
+
+
+def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
+                 ) -> tuple[tuple[int, int], np.ndarray] | None:
+    """:func:`lattice_sites` of a complete rectangular pack: None unless every site holds
+    exactly one product."""
+    sites = lattice_sites(centres, spacing, plane_n)
+    if sites is None or sites[0][0] * sites[0][1] != len(centres):
+        return None
+    return sites
+
+
+def empty_site_centres(centres: np.ndarray, idx: np.ndarray, dims: tuple[int, int]) -> np.ndarray:
+    """(M, 3) positions of the empty sites of a lattice (``idx`` the (K, 2) sites of the
+    products at ``centres``, ``dims`` its extent), from the least-squares lattice through the
+    products' centres."""
+    filled = np.zeros(dims, dtype=bool)
+    filled[idx[:, 0], idx[:, 1]] = True
+    empty = np.argwhere(~filled)
+    if not len(empty):
+        return np.zeros((0, 3))
+    design = np.c_[np.ones(len(idx)), idx].astype(np.float64)
+    coef = np.linalg.lstsq(design, centres, rcond=None)[0]  # centre = o + i_a v_a + i_b v_b
+    return np.c_[np.ones(len(empty)), empty].astype(np.float64) @ coef
+
+
+def block_tilings(dims: tuple[int, int], idx: np.ndarray, units: list[tuple[int, int]]
+                  ) -> list[tuple[np.ndarray, tuple[int, int]]]:
+    """Each way a ``dims`` lattice with empty sites tiles into blocks of one of the ``units``
+    (sorted dims, largest first) from its corner, at least two blocks: ``(block index per
+    product, (u_a, u_b))``, in that order."""
+    na, nb = dims
+    out: list[tuple[np.ndarray, tuple[int, int]]] = []
+    for u in units:
+        for ua, ub in sorted({u, u[::-1]}):
+            if na % ua or nb % ub or (na // ua) * (nb // ub) < 2:
+                continue
+            out.append(((idx[:, 0] // ua) * (nb // ub) + idx[:, 1] // ub, (ua, ub)))
+    return out
 
 
 def lattice_splits(dims: tuple[int, int], idx: np.ndarray, units: list[tuple[int, int]]) -> list[np.ndarray]:

@@ -65,13 +65,13 @@ def test_level_film_a_shallow_valley_or_small_parts_cut_nothing():
     assert best_valley_cut(xy3, pairs3, p3, h3, 0.004) is None
 
 
-def _lids_under_film(films: list, discs: list) -> tuple:
+def _lids_under_film(films: list, discs: list, missed: tuple[int, ...] = ()) -> tuple:
     """Capture, regions and region ids of lids under film sheets: the film is no region, only
-    the lids are product tops."""
+    the lids are product tops, except the ``missed`` discs (by index: tops the segmenter lost)."""
     scene = sb.Scene(boxes=films, discs=discs)
     cap = sb.render(scene, CAM)
     labels = sb.label_image(scene, CAM)
-    labels[labels <= len(films)] = 0
+    labels[(labels <= len(films)) | np.isin(labels, [len(films) + k + 1 for k in missed])] = 0
     regions = Regions.from_labels(labels, cap)
     return cap, regions, tuple(int(r) for r in regions.ids)
 
@@ -217,3 +217,49 @@ def test_a_pack_size_that_more_packs_tile_splits_where_the_film_confirms_its_joi
                 if c[:, 0].mean() > 0:
                     assert abs(abs(c[:, 0].mean() - 0.25) - CAN_S) < 0.004
                     assert np.ptp(c[:, 0]) < 1.5 * CAN_S and np.ptp(c[:, 1]) > 2.5 * CAN_S
+
+
+def _lattice_with_empty_sites(film: str) -> tuple:
+    """Three 2 x 4 packs of cans standing apart and a 4 x 4 lattice of the same cans (two 2 x 4
+    packs pressed together, joint at x = 0.25) with empty sites: ``joint`` the two packs' films
+    round down into the joint and a carton 10 cm high stands on two sites of the right pack;
+    ``missed`` one taut film over one pack, and three tops of its outer right column are missed
+    (their lids, 5 mm below the tops, are seen but no product tops)."""
+    discs = [d for y in (-0.3, 0.0, 0.3) for d in sb.pack(-0.3, y, 2, 4, CAN_S, 0.03, TOP_H)]
+    lattice_discs = sb.pack(0.25, 0.0, 4, 4, CAN_S, 0.03, TOP_H)
+    if film == "joint":
+        films = [sb.BoxTop(x, 0.0, 2 * CAN_S, 4 * CAN_S, TOP_H - 0.015, edge_radius_m=0.02)
+                 for x in (0.25 - CAN_S, 0.25 + CAN_S)]
+        films.append(sb.BoxTop(0.25 + 1.5 * CAN_S, 0.0, 1.2 * CAN_S, 1.2 * CAN_S, TOP_H + 0.1))  # on 2 sites
+        lattice_discs = [d for d in lattice_discs if not (d.x > 0.25 + CAN_S and abs(d.y) < CAN_S)]
+        return _lids_under_film(films, discs + lattice_discs)
+    films = [sb.BoxTop(0.25, 0.0, 4 * CAN_S, 4 * CAN_S, TOP_H - 0.017),
+             sb.BoxTop(0.25, 0.0, CAN_S, 4 * CAN_S, TOP_H - 0.015)]
+    missed = [i for i, d in enumerate(lattice_discs) if d.x > 0.25 + CAN_S and d.y < CAN_S]
+    for k in missed:
+        lid = lattice_discs[k]
+        lattice_discs[k] = sb.Disc(lid.x, lid.y, lid.radius_m, TOP_H - 0.005)
+    return _lids_under_film(films, discs + lattice_discs, missed=tuple(len(discs) + k for k in missed))
+
+
+def test_a_lattice_with_empty_sites_splits_into_its_complete_blocks_where_the_film_confirms_the_joint():
+    """Beyond the paper: with ``lattice_partial`` a 4 x 4 lattice with two sites under a carton
+    is tiled by the 2 x 4 the other packs show; the film confirms the joint, so the complete
+    left block is a pack and the right block's six tops stay one group (the pose stage refuses it
+    as covered). One pack under one taut film with three tops missed (their lids seen 5 mm below
+    the tops) stays whole: the film along the middle line lies higher than beside it."""
+    base = SurfaceGraphGrouper.Params(lattice_prior=True, lattice_min_support=2, lattice_film_veto=True,
+                                      lattice_outnumbered=True)
+    partial = base.model_copy(update={"lattice_partial": True})
+    cap, regions, ids = _lattice_with_empty_sites("joint")
+    assert sorted(len(g.region_ids) for g in SurfaceGraphGrouper(base, seed=0).group(cap, regions, ids).groups) \
+        == [8, 8, 8, 14]
+    out = SurfaceGraphGrouper(partial, seed=0).group(cap, regions, ids)
+    sizes = {len(g.region_ids): np.asarray(g.info["centres_m"]) for g in out.groups if g.info["centres_m"][0][0] > 0}
+    assert sorted(len(g.region_ids) for g in out.groups) == [6, 8, 8, 8, 8]
+    np.testing.assert_allclose(sizes[8][:, :2].mean(axis=0), [0.25 - CAN_S, 0.0], atol=0.003)
+    assert np.ptp(sizes[8][:, 0]) < 1.5 * CAN_S and np.ptp(sizes[6][:, 0]) < 1.5 * CAN_S
+    cap, regions, ids = _lattice_with_empty_sites("missed")
+    for params in (base, partial):
+        assert sorted(len(g.region_ids) for g in SurfaceGraphGrouper(params, seed=0).group(cap, regions, ids).groups) \
+            == [8, 8, 8, 13]

@@ -9,7 +9,16 @@ import scene_builder as sb
 from framework.geometry import scene_up
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.types import Regions
-from plugins.surface_graph import SurfaceGraphGrouper, lattice_splits, link_pairs, near_neighbour_mask, plane_ransac
+from plugins.surface_graph import (
+    SurfaceGraphGrouper,
+    block_tilings,
+    empty_site_centres,
+    lattice_sites,
+    lattice_splits,
+    link_pairs,
+    near_neighbour_mask,
+    plane_ransac,
+)
 
 CAM = sb.camera(320, 256, fx=500.0)
 BOTTLE_S, CAN_S = 0.08, 0.066
@@ -215,6 +224,32 @@ def test_lattice_splits_lists_every_axis_a_unit_tiles():
     long = lattice_splits((6, 2), idx, [(2, 3), (2, 2)])  # largest unit first, then the next
     assert [np.bincount(p).tolist() for p in long] == [[6, 6], [4, 4, 4]]
     assert lattice_splits((6, 2), idx, [(2, 6), (3, 4)]) == []  # a unit as large as the pack, or none fits
+
+
+def test_lattice_sites_with_empty_sites_and_their_block_tilings():
+    """A 4 x 6 lattice of 66 mm with three sites empty (under an item): every centre keeps its
+    site, the empty ones are placed on the fitted lattice, and the 2 x 3 unit tiles it into four
+    blocks, of which the one with the empty sites is incomplete."""
+    grid = [(i, j) for i in range(4) for j in range(6)]
+    gone = {(2, 3), (3, 3), (3, 4)}
+    rng = np.random.default_rng(1)
+    ij = np.array([g for g in grid if g not in gone])
+    centres = np.c_[ij[:, 1] * CAN_S + 0.1, ij[:, 0] * CAN_S - 0.2, np.full(len(ij), 2.5)]
+    centres[:, :2] += rng.normal(0.0, 0.002, (len(ij), 2))
+    (na, nb), idx = lattice_sites(centres, CAN_S, np.array([0.0, 0.0, -1.0]))
+    assert sorted((na, nb)) == [4, 6] and len(idx) == 21 and len({tuple(r) for r in idx.tolist()}) == 21
+    empty = empty_site_centres(centres, idx, (na, nb))
+    truth = np.array([[j * CAN_S + 0.1, i * CAN_S - 0.2, 2.5] for i, j in sorted(gone)])
+    assert len(empty) == 3
+    assert np.linalg.norm(empty[:, None] - truth[None], axis=2).min(axis=0).max() < 0.003  # each truth placed
+    tilings = block_tilings((na, nb), idx, [(2, 3)])
+    assert len(tilings) == 1 and tilings[0][1] in ((2, 3), (3, 2))
+    counts = sorted(np.bincount(tilings[0][0]).tolist())
+    assert counts == [3, 6, 6, 6]  # the block with the empty sites holds 3 of 6
+    assert lattice_sites(np.r_[centres, centres[:1]], CAN_S, np.array([0.0, 0.0, -1.0])) is None  # two on one site
+    off = centres.copy()
+    off[0, 0] += 0.3 * CAN_S  # a centre between sites
+    assert lattice_sites(off, CAN_S, np.array([0.0, 0.0, -1.0])) is None
 
 
 @pytest.mark.parametrize("min_side,sizes", [(1, [3, 3, 3, 3, 3]), (2, [3, 12])])
