@@ -107,9 +107,9 @@ def rows_line_medians(row_t: np.ndarray, w: np.ndarray, u: np.ndarray, s_t: floa
     return line_medians(gap_xy @ u, gap_xy @ w_axis, gap_h, lines, _BAND_REL * s_t, w0, s_w, n_bins)
 
 
-def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """Median film drop at each line between consecutive rows of a complete lattice.
+def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.ndarray,
+                axis: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Median film drop at each line between consecutive rows of a lattice.
 
     Parameters
     ----------
@@ -117,6 +117,8 @@ def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.
     rows : (K,) row index of each product along one lattice axis (0 .. R-1, every row holding
         at least two products).
     gap_xy, gap_h : gap points off the products (:func:`off_products`), their heights.
+    axis : (2,) direction across the rows; by default from the first row's centroid to the last's,
+        which holds for a complete lattice only (rows of unequal extent tilt it).
 
     Returns
     -------
@@ -129,7 +131,7 @@ def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.
     if n_rows < 2:
         return drop, bins
     row_pos = np.array([xy[rows == r].mean(axis=0) for r in range(n_rows)])
-    u = row_pos[-1] - row_pos[0]
+    u = row_pos[-1] - row_pos[0] if axis is None else np.asarray(axis, dtype=np.float64).copy()
     u /= max(float(np.linalg.norm(u)), 1e-12)
     w_axis = np.array([-u[1], u[0]])
     t, w = row_pos @ u, xy @ w_axis

@@ -407,7 +407,8 @@ class SurfaceGraphGrouper(Stage):
         when a lattice that tiles it is shown by more packs still (two of the common 3 x 2 packs
         pressed together twice in one layer show a 6 x 2 twice), if the film confirms the joints:
         seen along them (in two bins of a joint at least) and, in the median over the joints,
-        ``lattice_outnumbered_drop_m`` or more below the lines one row to either side."""
+        ``lattice_outnumbered_drop_m`` or more (and no less than the tops' own depth noise) below
+        the lines one row to either side."""
         lattice_outnumbered_drop_m: float = Field(default=0.0015, ge=0.0, le=0.1)
         """Film drop along the joints that ``lattice_outnumbered`` asks for, metres: the lattice
         names the lines, so less than the ``film_valley_min_drop_m`` that finds a joint alone."""
@@ -914,11 +915,11 @@ class SurfaceGraphGrouper(Stage):
                 continue
             if lines is None:
                 lines = self.line_film_drops(g, plane_n, [idx[:, 0], idx[:, 1]], film, focal_px, cache,
-                                             empty_site_centres(c, idx, (na, nb)))
+                                             empty_site_centres(c, idx, (na, nb)), lattice_vectors(c, idx))
             joints = [(np.arange(len(d)) + 1) % u == 0 for (d, _), u in zip(lines, (ua, ub), strict=True)]
             drop = np.concatenate([d[j] for (d, _), j in zip(lines, joints, strict=True)])
             bins = np.concatenate([b[j] for (_, b), j in zip(lines, joints, strict=True)])
-            if self.film_confirms(drop, bins):
+            if self.film_confirms(g, plane_n, film[1], drop, bins):
                 rank = np.cumsum(full) - 1
                 return np.where(full[block], rank[block], int(full.sum()))
         return None
@@ -936,21 +937,29 @@ class SurfaceGraphGrouper(Stage):
         joints = np.flatnonzero(np.diff(part_of_row) != 0)  # line k lies between rows k and k + 1
         drop, bins = self.line_film_drops(g, plane_n, [rows], film, focal_px, cache)[0]
         if confirm:
-            return self.film_confirms(drop[joints], bins[joints])
+            return self.film_confirms(g, plane_n, film[1], drop[joints], bins[joints])
         seen = bins[joints] > 0
         return not (seen.any() and np.median(drop[joints][seen]) <= 0)
 
-    def film_confirms(self, drop: np.ndarray, bins: np.ndarray) -> bool:
-        """Whether the film shows a split's joints (their ``drop`` and ``bins`` from
+    def film_confirms(self, g: Group, plane_n: np.ndarray, regions: Regions, drop: np.ndarray,
+                      bins: np.ndarray) -> bool:
+        """Whether the film shows the joints of a split of ``g`` (their ``drop`` and ``bins`` from
         :meth:`line_film_drops`): seen along them, in ``MIN_BINS`` bins of a joint at least, and
-        in the median over those ``lattice_outnumbered_drop_m`` or more below the lines beside."""
+        in the median over those ``lattice_outnumbered_drop_m`` or more below the lines beside,
+        and no less than the tops' own depth noise (robust sigma of their heights along
+        ``plane_n``: a noisy sensor's film scatters as much)."""
         seen = bins >= MIN_BINS
-        return bool(seen.any() and np.median(drop[seen]) >= self.params.lattice_outnumbered_drop_m)
+        if not seen.any():
+            return False
+        pos = np.array([regions.index_of[int(r)] for r in g.region_ids], dtype=np.int64)
+        along = regions.centroid[pos].astype(np.float64) @ plane_n
+        noise = MAD_TO_SIGMA * float(np.median(np.abs(along - np.median(along))))
+        return bool(np.median(drop[seen]) >= max(self.params.lattice_outnumbered_drop_m, noise))
 
     def line_film_drops(self, g: Group, plane_n: np.ndarray, rows: list[np.ndarray],
                         film: tuple[Capture, Regions, np.ndarray], focal_px: float,
                         cache: dict[str, np.ndarray], empty_sites: np.ndarray | None = None,
-                        ) -> list[tuple[np.ndarray, np.ndarray]]:
+                        axes: list[np.ndarray] | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
         """``(drop, bins)`` per line between consecutive rows of a pack, for each ``rows`` (a row
         index per product along one lattice axis): how far the film seen along the line lies
         below the lines one row to either side, the median over its bins
@@ -958,7 +967,9 @@ class SurfaceGraphGrouper(Stage):
         The films of two packs pressed together wrap down into their joint; one taut film is
         highest over a pack's middle. ``film``: the capture, its regions and the input top ids;
         points within half a spacing of an ``empty_sites`` position ((M, 3): a lattice site
-        without a top, whose product may stand there with its top missed) are no film either."""
+        without a top, whose product may stand there with its top missed) are no film either;
+        ``axes`` ((3,) each, one per ``rows``) the lattice direction across those rows, where the
+        rows are not all complete."""
         capture, regions, ids = film
         product = np.asarray(g.info["product_index"])
         first = np.unique(product, return_index=True)[1]
@@ -971,7 +982,9 @@ class SurfaceGraphGrouper(Stage):
         xy, gap_xy = (c - c.mean(axis=0)) @ basis, (pts - c.mean(axis=0)) @ basis
         sites_xy = xy if empty_sites is None else np.vstack([xy, (empty_sites - c.mean(axis=0)) @ basis])
         off = off_products(gap_xy, sites_xy, 0.5 * float(g.info["spacing_m"]))
-        return [joint_drops(xy, r, gap_xy[off], height[off]) for r in rows]
+        if axes is None:
+            return [joint_drops(xy, r, gap_xy[off], height[off]) for r in rows]
+        return [joint_drops(xy, r, gap_xy[off], height[off], v @ basis) for r, v in zip(rows, axes, strict=True)]
 
     def merge_fragments(self, nodes: np.ndarray, centres: np.ndarray, areas: np.ndarray, pairs: np.ndarray,
                         lengths: np.ndarray, members: dict[int, np.ndarray]) -> np.ndarray:
@@ -1088,6 +1101,20 @@ def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
     return sites
 
 
+def _lattice_fit(centres: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(3, 3) least-squares lattice through product ``centres`` at sites ``idx``: rows o, v_a,
+    v_b with centre = o + i_a v_a + i_b v_b."""
+    design = np.c_[np.ones(len(idx)), idx].astype(np.float64)
+    return np.linalg.lstsq(design, centres, rcond=None)[0]
+
+
+def lattice_vectors(centres: np.ndarray, idx: np.ndarray) -> list[np.ndarray]:
+    """Unit (3,) directions of a lattice's two index axes (:func:`_lattice_fit`), which rows
+    of unequal extent do not tilt."""
+    coef = _lattice_fit(centres, idx)
+    return [v / max(float(np.linalg.norm(v)), 1e-12) for v in coef[1:]]
+
+
 def empty_site_centres(centres: np.ndarray, idx: np.ndarray, dims: tuple[int, int]) -> np.ndarray:
     """(M, 3) positions of the empty sites of a lattice (``idx`` the (K, 2) sites of the
     products at ``centres``, ``dims`` its extent), from the least-squares lattice through the
@@ -1097,9 +1124,7 @@ def empty_site_centres(centres: np.ndarray, idx: np.ndarray, dims: tuple[int, in
     empty = np.argwhere(~filled)
     if not len(empty):
         return np.zeros((0, 3))
-    design = np.c_[np.ones(len(idx)), idx].astype(np.float64)
-    coef = np.linalg.lstsq(design, centres, rcond=None)[0]  # centre = o + i_a v_a + i_b v_b
-    return np.c_[np.ones(len(empty)), empty].astype(np.float64) @ coef
+    return np.c_[np.ones(len(empty)), empty].astype(np.float64) @ _lattice_fit(centres, idx)
 
 
 def block_tilings(dims: tuple[int, int], idx: np.ndarray, units: list[tuple[int, int]]

@@ -263,3 +263,35 @@ def test_a_lattice_with_empty_sites_splits_into_its_complete_blocks_where_the_fi
     for params in (base, partial):
         assert sorted(len(g.region_ids) for g in SurfaceGraphGrouper(params, seed=0).group(cap, regions, ids).groups) \
             == [8, 8, 8, 13]
+
+
+def test_joint_drops_along_the_given_axis_on_rows_of_unequal_extent():
+    """Three tops of the last row missing tilt the axis taken from the first and last rows'
+    centroids, and the lines' bands with it; the lattice's own axis, given,
+    keeps every line's four bins and finds the 10 mm valley at the middle line."""
+    xy, _ = lattice(4, 4)
+    rows = np.round(xy[:, 0] / CAN_S + 1.5).astype(np.int64)
+    pts, h = gap_points(xy, CAN_S, -0.015, 0.0, 0.010, 0.0005)
+    keep = ~((rows == 3) & (xy[:, 1] < CAN_S))
+    drop, bins = joint_drops(xy[keep], rows[keep], pts, h, np.array([1.0, 0.0]))
+    assert bins.tolist() == [4, 4, 4]
+    np.testing.assert_allclose(drop, [-0.010, 0.010, -0.010], atol=0.001)
+    tilted, _ = joint_drops(xy[keep], rows[keep], pts, h)
+    assert tilted[1] < 0.005  # along the tilted axis the valley is lost
+
+
+def test_film_confirms_a_joint_only_beyond_the_tops_own_depth_noise():
+    """``film_confirms``: a 2 mm drop over 4 bins confirms a joint when the tops' heights scatter
+    by 0.5 mm, not when they scatter by 4 mm (a consumer camera's film scatters as much); too
+    few bins confirm nothing."""
+    grouper = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(lattice_outnumbered_drop_m=0.0015), seed=0)
+    up = np.array([0.0, 0.0, -1.0])
+    drop, bins = np.array([0.002]), np.array([4])
+    for scatter, confirmed in ((0.0005, True), (0.004, False)):
+        discs = sb.pack(0.0, 0.0, 4, 4, CAN_S, 0.03, TOP_H)
+        dz = np.random.default_rng(5).normal(0.0, scatter, len(discs))
+        discs = [sb.Disc(d.x, d.y, d.radius_m, d.height_m + float(z)) for d, z in zip(discs, dz, strict=True)]
+        cap, regions, ids = _lids_under_film([], discs)
+        g = SurfaceGraphGrouper(seed=0).group(cap, regions, ids).groups[0]
+        assert grouper.film_confirms(g, up, regions, drop, bins) is confirmed, scatter
+        assert not grouper.film_confirms(g, up, regions, drop, np.array([1]))
