@@ -765,9 +765,7 @@ class SurfaceGraphGrouper(Stage):
             basis = np.stack([e1, e2], axis=1)
             local = np.full(len(centres), -1, dtype=np.int64)
             local[split.nodes] = np.arange(len(split.nodes))
-            along = regions.centroid[pos].astype(np.float64) @ plane_n  # as measured (centres_on_plane moves them)
-            noise = MAD_TO_SIGMA * float(np.median(np.abs(along - np.median(along))))  # the tops' depth noise
-            min_drop = max(p.film_valley_min_drop_m, p.film_valley_noise_k * noise)
+            min_drop = max(p.film_valley_min_drop_m, p.film_valley_noise_k * tops_depth_noise(regions, pos, plane_n))
             parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts - origin) @ basis,
                                       height, min_drop, p.lattice_min_side,
                                       p.film_valley_min_part)
@@ -952,8 +950,7 @@ class SurfaceGraphGrouper(Stage):
         if not seen.any():
             return False
         pos = np.array([regions.index_of[int(r)] for r in g.region_ids], dtype=np.int64)
-        along = regions.centroid[pos].astype(np.float64) @ plane_n
-        noise = MAD_TO_SIGMA * float(np.median(np.abs(along - np.median(along))))
+        noise = tops_depth_noise(regions, pos, plane_n)
         return bool(np.median(drop[seen]) >= max(self.params.lattice_outnumbered_drop_m, noise))
 
     def line_film_drops(self, g: Group, plane_n: np.ndarray, rows: list[np.ndarray],
@@ -1091,14 +1088,12 @@ def lattice_sites(centres: np.ndarray, spacing: float, plane_n: np.ndarray
     return (int(ia.max()) + 1, int(ib.max()) + 1), np.stack([ia, ib], axis=1)
 
 
-def pack_lattice(centres: np.ndarray, spacing: float, plane_n: np.ndarray
-                 ) -> tuple[tuple[int, int], np.ndarray] | None:
-    """:func:`lattice_sites` of a complete rectangular pack: None unless every site holds
-    exactly one product."""
-    sites = lattice_sites(centres, spacing, plane_n)
-    if sites is None or sites[0][0] * sites[0][1] != len(centres):
-        return None
-    return sites
+def tops_depth_noise(regions: Regions, pos: np.ndarray, plane_n: np.ndarray) -> float:
+    """Robust sigma (1.4826 x MAD) of the heights along ``plane_n`` of the regions at positions
+    ``pos``, their centroids as measured: the tops' own depth noise (``centres_on_plane`` moves
+    the graph's centres, not these)."""
+    along = regions.centroid[pos].astype(np.float64) @ plane_n
+    return MAD_TO_SIGMA * float(np.median(np.abs(along - np.median(along))))
 
 
 def _lattice_fit(centres: np.ndarray, idx: np.ndarray) -> np.ndarray:
