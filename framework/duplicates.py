@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from framework.geometry import convex_overlap_area
 from framework.types import Item
 
 
@@ -27,11 +28,8 @@ def shared_fraction(inner: Item, outer: Item) -> float:
     if not area > 0.0:
         return 0.0
     hx, hy = outer.size[0] / 2.0, outer.size[1] / 2.0
-    b = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]], dtype=np.float32)
-    if cv2.contourArea(a, oriented=True) < 0:
-        a = a[::-1].copy()
-    inter, _ = cv2.intersectConvexConvex(a, b)
-    return float(max(inter, 0.0)) / area
+    b = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy]], dtype=np.float64)
+    return convex_overlap_area(a, b) / area
 
 
 def find_duplicates(items: Sequence[Item], min_shared: float, same_level_m: float) -> dict[int, tuple[int, float]]:

@@ -215,3 +215,50 @@ def scene_up(normals: np.ndarray, areas_m2: np.ndarray, max_tilt_deg: float) -> 
     if not flat.any() or length == 0.0:
         return np.array([0.0, 0.0, -1.0])
     return up / length
+
+
+def convex_overlap_area(subject: np.ndarray, clip: np.ndarray) -> float:
+    """Area of the intersection of two convex polygons (float64 Sutherland-Hodgman clipping of
+    ``subject`` by each edge of ``clip``), in the square of their coordinates' unit.
+
+    Used instead of ``cv2.intersectConvexConvex``, which returns one of its inputs for some
+    disjoint or edge-sharing polygons (opencv/opencv#10044, #22812): two adjacent packs whose
+    rectangles touch along a nearly common side then each "lie inside" the other.
+
+    Parameters
+    ----------
+    subject, clip : (N, 2), (M, 2) vertices in order (either orientation); degenerate -> 0.
+    """
+    poly = np.asarray(subject, dtype=np.float64).reshape(-1, 2)
+    edge_from = np.asarray(clip, dtype=np.float64).reshape(-1, 2)
+    if len(poly) < 3 or len(edge_from) < 3:
+        return 0.0
+    if _signed_area(edge_from) < 0:
+        edge_from = edge_from[::-1]
+    edge_to = np.roll(edge_from, -1, axis=0)
+    for p, q in zip(edge_from, edge_to, strict=True):
+        if len(poly) < 3:
+            return 0.0
+        d = q - p
+        side = d[0] * (poly[:, 1] - p[1]) - d[1] * (poly[:, 0] - p[0])  # >= 0: left of p -> q, inside
+        nxt = np.roll(poly, -1, axis=0)
+        side_nxt = np.roll(side, -1)
+        inside = side >= 0
+        crosses = inside != (side_nxt >= 0)
+        with np.errstate(divide="ignore", invalid="ignore"):  # (only used where the sides differ)
+            t = side / (side - side_nxt)
+            cut = poly + t[:, None] * (nxt - poly)
+        out: list[np.ndarray] = []
+        for i in range(len(poly)):
+            if inside[i]:
+                out.append(poly[i])
+            if crosses[i]:
+                out.append(cut[i])
+        poly = np.array(out).reshape(-1, 2)
+    return abs(_signed_area(poly)) if len(poly) >= 3 else 0.0
+
+
+def _signed_area(poly: np.ndarray) -> float:
+    """Shoelace area of a polygon (positive counter-clockwise in x-right, y-up axes)."""
+    x, y = poly[:, 0], poly[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))

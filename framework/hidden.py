@@ -10,6 +10,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from framework.geometry import convex_overlap_area
 from framework.types import Camera, Item
 
 
@@ -60,8 +61,7 @@ def find_hidden(items: Sequence[Item], camera: Camera, min_shared: float,
                 pk = polys[k]
                 if pk is None or depth_below[i, k] <= above_m:
                     continue
-                inter, _ = cv2.intersectConvexConvex(pi, pk)
-                frac = float(max(inter, 0.0)) / area
+                frac = convex_overlap_area(pi, pk) / area
                 if frac >= min_shared:
                     hidden[i] = (k, frac)
                     break

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from framework.duplicates import find_duplicates, shared_fraction
+from framework.geometry import convex_overlap_area
 from framework.types import Item
 
 
@@ -64,3 +65,46 @@ def test_level_is_measured_along_the_face_normal_on_a_tilted_surface():
     assert list(find_duplicates([small, big], min_shared=0.8, same_level_m=0.02)) == [0]
     lifted = _item(*(big.center + offset - 0.05 * big.pose[:3, 2]), 0.1, 0.08, tilt_deg=20.0)
     assert find_duplicates([lifted, big], min_shared=0.8, same_level_m=0.02) == {}
+
+
+# Two adjacent packs' top faces on tight scene-0011, the inner one in the outer one's frame (metres):
+# they share a side to within 10 um along its left end. cv2.intersectConvexConvex returned 0.0511 m^2
+# for them, more than the inner face's own 0.0505 m^2 (opencv/opencv#10044), so each pack was a
+# "duplicate" of its neighbour and one was dropped.
+_NEIGHBOUR = np.array([[-0.13723345, 0.092311494], [0.1370621, 0.09150431],
+                       [0.13760324, 0.2754402], [-0.1366923, 0.27624735]])
+_FACE = np.array([[-0.13841352, -0.09232077], [0.13841352, -0.09232077],
+                  [0.13841352, 0.09232077], [-0.13841352, 0.09232077]])
+
+
+def test_overlap_of_faces_sharing_a_side_is_the_sliver_between_them():
+    # the sliver: the neighbour's lower side runs 9 um .. 0.82 mm below the face's upper side
+    sliver = 0.5 * ((0.09232077 - 0.092311494) + (0.09232077 - 0.09150431)) * (0.1370621 + 0.13723345)
+    assert convex_overlap_area(_NEIGHBOUR, _FACE) == pytest.approx(sliver, rel=0.02)
+    assert convex_overlap_area(_FACE, _NEIGHBOUR) == pytest.approx(sliver, rel=0.02)
+    assert convex_overlap_area(_NEIGHBOUR[::-1], _FACE[::-1]) == pytest.approx(sliver, rel=0.02)
+
+
+def test_overlap_area_of_disjoint_contained_and_crossing_polygons():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert convex_overlap_area(square + [2.0, 0.0], square) == 0.0
+    assert convex_overlap_area(square + [1.0, 0.0], square) == 0.0  # touching along a side
+    assert convex_overlap_area(0.25 * square + 0.5, square) == pytest.approx(0.0625)
+    assert convex_overlap_area(square + [0.5, 0.5], square) == pytest.approx(0.25)
+    diamond = np.array([[0.5, -0.2], [1.2, 0.5], [0.5, 1.2], [-0.2, 0.5]])  # corners 0.2 beyond each side
+    assert convex_overlap_area(diamond, square) == pytest.approx(0.98 - 4 * 0.2 * 0.2)
+    assert convex_overlap_area(square[:2], square) == 0.0  # degenerate
+
+
+def test_adjacent_packs_with_a_nearly_common_side_are_both_kept():
+    # the two packs of tight scene-0011 whose faces are _NEIGHBOUR and _FACE, as the pipeline posed them
+    left = Item(kind="shrink_wrap", size=(0.27429680065168927, 0.18393675579475358), score=0.979, pose=np.array([
+        [0.0122010376, -0.9994999247, -0.0291725072, 0.1493974386],
+        [-0.9996445869, -0.0128839973, 0.0233388642, -0.0023022307],
+        [-0.0237030515, 0.0288773806, -0.9993018874, 2.7977295799], [0.0, 0.0, 0.0, 1.0]]))
+    right = Item(kind="shrink_wrap", size=(0.2768270353780376, 0.18464154731627425), score=0.987, pose=np.array([
+        [0.0092809765, -0.9995023471, -0.0301483269, 0.3331848714],
+        [-0.9996943656, -0.0099651915, 0.0226245536, -0.0002886447],
+        [-0.0229137283, 0.0299291346, -0.9992893515, 2.7923901681], [0.0, 0.0, 0.0, 1.0]]))
+    assert shared_fraction(left, right) < 0.01 and shared_fraction(right, left) < 0.01
+    assert find_duplicates([left, right], min_shared=0.8, same_level_m=0.02) == {}
