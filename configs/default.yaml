@@ -112,6 +112,8 @@ routes:
       plugin: plane_ransac
       params:
         max_covered_fraction: 0.1 # ... the same for a pack's rectangle
+        pack_lattice_axes: true  # beyond the paper: the rectangle's sides follow the products' rows
+                                 # (a pack with a top missing is not turned off them)
   noise: drop                    # small regions without a circle (film fragments)
   support: drop                  # floor and pallet deck: never offered as items
 

@@ -23,6 +23,8 @@ Steps:
 3. **Pack** (``spacing_m`` in info, from ``surface_graph``): the product centres are projected
    into the plane; their minimum-area rectangle grown by half the spacing on each side bounds
    the products' outlines (rows x spacing by cols x spacing, the ground-truth definition).
+   With ``pack_lattice_axes`` the rectangle's sides follow the products' lattice instead
+   (:func:`lattice_rect`), so a pack with a top missing keeps the axes of its rows.
 
 4. Beyond the paper, with ``max_covered_fraction`` < 1: the measured pixels inside the returned
    rectangle's projection that lie ``cover_height_m`` or more above its plane are counted
@@ -45,6 +47,7 @@ from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
 from framework.stages import POSE, Stage, StageParams
 from framework.types import Capture, Group, Item, PoseFailure, Regions
+from plugins.pack_rows import rows_along
 
 o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
 
@@ -153,6 +156,66 @@ def min_area_rect(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[flo
         e0, l0, l1 = e1, l1, l0
     axis = e0 / l0 if l0 > 0 else np.array([1.0, 0.0])
     return np.asarray(rect[0], dtype=np.float64) + off, axis, (l0, l1)
+
+
+_NEIGHBOUR_REL = 1.25
+"""Centres closer than this times the spacing are lattice neighbours (a square lattice's
+diagonals, 1.41 spacings, are not)."""
+
+
+def lattice_rect(xy: np.ndarray, spacing: float, min_agreement: float
+                 ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]] | None:
+    """:func:`min_area_rect`'s output for product centres ``xy`` (K, 2), but with the sides along
+    the products' lattice: the direction (mod 90 deg) of the centre-to-centre vectors of
+    neighbours (closer than ``_NEIGHBOUR_REL`` x ``spacing``), their lengths as weights. A pack
+    seen in part (a top missing at a corner or inside) keeps the axes of its rows, where the
+    minimum-area rectangle of an L or a staircase of centres turns off them. None when fewer
+    than two centres have a neighbour, or when the vectors agree with one square lattice by
+    less than ``min_agreement`` (``|sum w e^(4 i theta)| / sum w``: 1 for a square lattice, 0 for
+    a hexagonal one), for which the minimum-area rectangle stays."""
+    if len(xy) < 2 or not spacing > 0:
+        return None
+    i, j = np.triu_indices(len(xy), k=1)
+    vec = xy[j] - xy[i]
+    length = np.linalg.norm(vec, axis=1)
+    near = (length > 0) & (length <= _NEIGHBOUR_REL * spacing)
+    if not near.any():
+        return None
+    vec, length = vec[near], length[near]
+    z = (length * np.exp(4j * np.arctan2(vec[:, 1], vec[:, 0]))).sum()
+    if abs(z) < min_agreement * float(length.sum()):
+        return None
+    theta = float(np.angle(z)) / 4.0
+    u = np.array([np.cos(theta), np.sin(theta)])
+    t, s = xy @ u, xy @ np.array([-u[1], u[0]])
+    theta += float(np.arctan(lattice_turn(t, s, spacing)))
+    u = np.array([np.cos(theta), np.sin(theta)])
+    w = np.array([-u[1], u[0]])
+    t, s = xy @ u, xy @ w
+    lo, hi = np.array([t.min(), s.min()]), np.array([t.max(), s.max()])
+    mid = 0.5 * (lo + hi)
+    centre = mid[0] * u + mid[1] * w
+    lt, ls = float(hi[0] - lo[0]), float(hi[1] - lo[1])
+    return (centre, u, (lt, ls)) if lt >= ls else (centre, w, (ls, lt))
+
+
+def lattice_turn(t: np.ndarray, s: np.ndarray, spacing: float) -> float:
+    """Slope (tan of the turn) that aligns axes ``(t, s)`` with a lattice of centres close to
+    them: the rows (centres of one ``s`` level, :func:`plugins.pack_rows.rows_along`) run along
+    ``t`` turned by ``d``, so within a row ``s`` grows by ``d`` per unit of ``t``, and within a
+    column ``t`` by ``-d`` per unit of ``s``; ``d`` is the least-squares slope over all rows and
+    columns at once (every product, over the pack's whole extent, so it is steadier than the
+    neighbour directions it starts from). 0 with no row or column of two centres."""
+    num = den = 0.0
+    for along, across in ((t, s), (s, t)):
+        line = rows_along(across, spacing)
+        n = np.bincount(line).astype(np.float64)
+        da = along - (np.bincount(line, weights=along) / n)[line]
+        dc = across - (np.bincount(line, weights=across) / n)[line]
+        sign = 1.0 if along is t else -1.0
+        num += sign * float(da @ dc)
+        den += float(da @ da)
+    return num / den if den > 0 else 0.0
 
 
 def pose_from_rect(normal: np.ndarray, origin: np.ndarray, e1: np.ndarray, e2: np.ndarray,
@@ -335,6 +398,13 @@ class PlaneRansac(Stage):
         or the rectangle reaches over a taller neighbour. 1 disables the check."""
         cover_height_m: float = Field(default=0.05, gt=0.0, le=2.0)
         """A measured point this far above the top-face plane covers the face, metres."""
+        pack_lattice_axes: bool = False
+        """Beyond the paper: a pack's rectangle has its sides along its products' lattice (the
+        directions between neighbouring centres) instead of being the minimum-area rectangle of
+        the centres, which turns off the rows when a top is missing at a corner or inside."""
+        lattice_min_agreement: float = Field(default=0.5, ge=0.0, le=1.0)
+        """``pack_lattice_axes``: how well the neighbour directions must agree with one square
+        lattice (1 perfectly, 0 hexagonal); below, the minimum-area rectangle stays."""
 
     params: Params
 
@@ -448,7 +518,9 @@ class PlaneRansac(Stage):
         if centres is None or np.shape(centres) != (len(ids), 3):
             centres = regions.centroid[[regions.index_of[r] for r in ids]]
         rel = np.asarray(centres, dtype=np.float64) - origin
-        centre, axis, (sx, sy) = min_area_rect(np.stack([rel @ e1, rel @ e2], axis=1))
+        xy = np.stack([rel @ e1, rel @ e2], axis=1)
+        aligned = lattice_rect(xy, spacing, p.lattice_min_agreement) if p.pack_lattice_axes else None
+        centre, axis, (sx, sy) = aligned if aligned is not None else min_area_rect(xy)
         sx, sy = sx + spacing, sy + spacing
         if sy < p.min_side_m:
             return PoseFailure(f"degenerate rectangle: {sx:.3f} x {sy:.3f} m (min_side_m {p.min_side_m})",

@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.types import Capture, Group, Item, PoseFailure, Regions
-from plugins.plane_ransac import PlaneRansac, covered_fraction, cross3, edge_inset_m, min_area_rect
+from plugins.plane_ransac import PlaneRansac, covered_fraction, cross3, edge_inset_m, lattice_rect, min_area_rect
 from plugins.surface_graph import SurfaceGraphGrouper
 
 CAM = sb.camera(480, 400, fx=1000.0)  # 2.3-2.5 mm pixels at these depths
@@ -183,6 +183,39 @@ def test_pack_rectangle_from_product_centres():
     assert_pose(item, gt.pose, gt.size, pos_m=0.002, ang_deg=1.0, size_m=0.003)
     assert item.kind == "shrink_wrap"
     assert item.score > 0.9  # a full grid fills its rectangle
+
+
+def test_pack_seen_in_part_keeps_the_axes_of_its_rows():
+    # a 2 x 3 pack turned by 20 deg with two opposite corner tops missing (hidden, or lost to the
+    # sensor): the minimum-area rectangle of the four centres left turns off the rows by 45 deg
+    s, rows, cols, yaw = 0.08, 2, 3, 20.0
+    discs = sb.pack(0.01, -0.02, rows, cols, s, 0.015, 0.30, yaw_deg=yaw)
+    scene = sb.Scene(discs=[d for k, d in enumerate(discs) if k not in (0, rows * cols - 1)])
+    cam = sb.camera(320, 256, fx=500.0)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    groups = SurfaceGraphGrouper().group(cap, regions, tuple(int(r) for r in regions.ids)).groups
+    assert len(groups) == 1 and len(groups[0].region_ids) == 4
+    gt = sb.pack_gt("p", 0.01, -0.02, rows, cols, s, 0.30, scene.camera_height_m, yaw_deg=yaw)
+    item = PlaneRansac(PlaneRansac.Params(pack_lattice_axes=True)).estimate(cap, regions, groups[0])
+    assert_pose(item, gt.pose, gt.size, pos_m=0.002, ang_deg=1.0, size_m=0.003)
+    turned = PlaneRansac(PlaneRansac.Params(pack_lattice_axes=False)).estimate(cap, regions, groups[0])
+    assert angle_deg(turned.pose[:3, 0], gt.pose[:3, 0], sign_free=True) > 40.0
+
+
+def test_lattice_rect_axes_from_rows_and_columns():
+    rng = np.random.default_rng(4)
+    grid = np.array([(i, j) for i in range(4) for j in range(3)], dtype=np.float64) * 0.07
+    turn = np.radians(-33.0)
+    rot = np.array([[np.cos(turn), -np.sin(turn)], [np.sin(turn), np.cos(turn)]])
+    xy = grid @ rot.T + rng.normal(0.0, 0.001, grid.shape)
+    centre, axis, (long, short) = lattice_rect(xy, 0.07, 0.5)
+    assert np.degrees(np.arccos(abs(axis @ rot[:, 0]))) < 0.5  # the 4-product side is the long one
+    assert (long, short) == pytest.approx((0.21, 0.14), abs=0.003)
+    np.testing.assert_allclose(centre, xy.mean(axis=0), atol=0.002)
+    hexagonal = np.array([(i + 0.5 * (j % 2), j * np.sqrt(3) / 2) for i in range(4) for j in range(3)]) * 0.07
+    assert lattice_rect(hexagonal, 0.07, 0.5) is None  # no square lattice: the minimum-area rectangle stays
+    assert lattice_rect(xy[:1], 0.07, 0.5) is None
 
 
 def test_two_packs_each_get_their_rectangle():
