@@ -159,15 +159,17 @@ def min_area_rect(coords: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[flo
 
 
 _NEIGHBOUR_REL = 1.25
-"""Centres closer than this times the spacing are lattice neighbours (a square lattice's
-diagonals, 1.41 spacings, are not)."""
+"""Two centres are lattice neighbours when they are closer than this times the nearer of their
+own nearest-neighbour distances (a square lattice's diagonals, 1.41 spacings, are not; of
+oblong products only the shorter side's neighbours are, which give the same axes)."""
 
 
 def lattice_rect(xy: np.ndarray, spacing: float, min_agreement: float
                  ) -> tuple[np.ndarray, np.ndarray, tuple[float, float]] | None:
     """:func:`min_area_rect`'s output for product centres ``xy`` (K, 2), but with the sides along
     the products' lattice: the direction (mod 90 deg) of the centre-to-centre vectors of
-    neighbours (closer than ``_NEIGHBOUR_REL`` x ``spacing``), their lengths as weights. A pack
+    neighbours (see ``_NEIGHBOUR_REL``), their lengths as weights, refined by :func:`lattice_turn`
+    (rows ``spacing`` apart). A pack
     seen in part (a top missing at a corner or inside) keeps the axes of its rows, where the
     minimum-area rectangle of an L or a staircase of centres turns off them. None when fewer
     than two centres have a neighbour, or when the vectors agree with one square lattice by
@@ -178,7 +180,11 @@ def lattice_rect(xy: np.ndarray, spacing: float, min_agreement: float
     i, j = np.triu_indices(len(xy), k=1)
     vec = xy[j] - xy[i]
     length = np.linalg.norm(vec, axis=1)
-    near = (length > 0) & (length <= _NEIGHBOUR_REL * spacing)
+    # each centre's nearest neighbour (pieces of one top share a centre: not their own neighbours)
+    dist = np.full((len(xy), len(xy)), np.inf)
+    dist[i, j] = dist[j, i] = np.where(length > 0, length, np.inf)
+    nearest = dist.min(axis=1)
+    near = (length > 0) & (length <= _NEIGHBOUR_REL * np.minimum(nearest[i], nearest[j]))
     if not near.any():
         return None
     vec, length = vec[near], length[near]

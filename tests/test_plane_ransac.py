@@ -216,6 +216,13 @@ def test_lattice_rect_axes_from_rows_and_columns():
     hexagonal = np.array([(i + 0.5 * (j % 2), j * np.sqrt(3) / 2) for i in range(4) for j in range(3)]) * 0.07
     assert lattice_rect(hexagonal, 0.07, 0.5) is None  # no square lattice: the minimum-area rectangle stays
     assert lattice_rect(xy[:1], 0.07, 0.5) is None
+    # oblong products (63 x 40 mm) with a corner missing, whichever side's spacing the pack reports:
+    # the diagonals (75 mm, within 1.25 x 63 mm) are no neighbours
+    oblong = np.array([(i * 0.063, j * 0.040) for i in range(4) for j in range(6)])[1:] @ rot.T
+    for spacing in (0.040, 0.063):
+        centre, axis, (long, short) = lattice_rect(oblong, spacing, 0.5)
+        assert np.degrees(np.arccos(min(1.0, abs(axis @ rot[:, 1])))) < 0.01  # the six-product side
+        assert (long, short) == pytest.approx((0.2, 0.189), abs=1e-6)
 
 
 def test_two_packs_each_get_their_rectangle():
