@@ -233,6 +233,8 @@ def convex_overlap_area(subject: np.ndarray, clip: np.ndarray) -> float:
     edge_from = np.asarray(clip, dtype=np.float64).reshape(-1, 2)
     if len(poly) < 3 or len(edge_from) < 3:
         return 0.0
+    if (poly.min(axis=0) >= edge_from.max(axis=0)).any() or (edge_from.min(axis=0) >= poly.max(axis=0)).any():
+        return 0.0  # bounding boxes apart (or touching): nothing to clip
     if _signed_area(edge_from) < 0:
         edge_from = edge_from[::-1]
     edge_to = np.roll(edge_from, -1, axis=0)
