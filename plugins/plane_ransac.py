@@ -169,12 +169,11 @@ def lattice_rect(xy: np.ndarray, spacing: float, min_agreement: float
     """:func:`min_area_rect`'s output for product centres ``xy`` (K, 2), but with the sides along
     the products' lattice: the direction (mod 90 deg) of the centre-to-centre vectors of
     neighbours (see ``_NEIGHBOUR_REL``), their lengths as weights, refined by :func:`lattice_turn`
-    (rows ``spacing`` apart). A pack
-    seen in part (a top missing at a corner or inside) keeps the axes of its rows, where the
-    minimum-area rectangle of an L or a staircase of centres turns off them. None when fewer
-    than two centres have a neighbour, or when the vectors agree with one square lattice by
-    less than ``min_agreement`` (``|sum w e^(4 i theta)| / sum w``: 1 for a square lattice, 0 for
-    a hexagonal one), for which the minimum-area rectangle stays."""
+    (rows about ``spacing`` apart). A pack seen in part (a top missing at a corner or inside)
+    keeps the axes of its rows, where the minimum-area rectangle of an L or a staircase of
+    centres turns off them. None when no centre has a neighbour, or when the vectors agree with
+    one square lattice by less than ``min_agreement`` (``|sum w e^(4 i theta)| / sum w``: 1 for a
+    square lattice, 0 for a hexagonal one), for which the minimum-area rectangle stays."""
     if len(xy) < 2 or not spacing > 0:
         return None
     i, j = np.triu_indices(len(xy), k=1)
