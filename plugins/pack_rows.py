@@ -48,10 +48,18 @@ def plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def lattice_angle(vectors_2d: np.ndarray) -> float:
     """Direction (radians) of a square-ish lattice's first axis from its edge vectors (mod 90 deg)."""
+    return lattice_direction(vectors_2d)[0]
+
+
+def lattice_direction(vectors_2d: np.ndarray) -> tuple[float, float]:
+    """:func:`lattice_angle` and how well the edge vectors agree with one square lattice:
+    ``|sum w e^(4 i theta)| / sum w`` with their lengths ``w`` as weights (1 when every vector
+    lies along one of two perpendicular axes, 0 for a hexagonal lattice's three directions)."""
     ang = np.arctan2(vectors_2d[:, 1], vectors_2d[:, 0])
     w = np.linalg.norm(vectors_2d, axis=1)
     z = (w * np.exp(4j * ang)).sum()
-    return float(np.angle(z) / 4.0)
+    total = float(w.sum())
+    return float(np.angle(z) / 4.0), (abs(z) / total if total > 0 else 0.0)
 
 
 def rows_along(t: np.ndarray, spacing: float) -> np.ndarray:

@@ -47,7 +47,7 @@ from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
 from framework.stages import POSE, Stage, StageParams
 from framework.types import Capture, Group, Item, PoseFailure, Regions
-from plugins.pack_rows import rows_along
+from plugins.pack_rows import lattice_direction, rows_along
 
 o3d.utility.set_verbosity_level(o3d.utility.VerbosityLevel.Error)
 
@@ -172,8 +172,8 @@ def lattice_rect(xy: np.ndarray, spacing: float, min_agreement: float
     (rows about ``spacing`` apart). A pack seen in part (a top missing at a corner or inside)
     keeps the axes of its rows, where the minimum-area rectangle of an L or a staircase of
     centres turns off them. None when no centre has a neighbour, or when the vectors agree with
-    one square lattice by less than ``min_agreement`` (``|sum w e^(4 i theta)| / sum w``: 1 for a
-    square lattice, 0 for a hexagonal one), for which the minimum-area rectangle stays."""
+    one square lattice by less than ``min_agreement``
+    (:func:`plugins.pack_rows.lattice_direction`), for which the minimum-area rectangle stays."""
     if len(xy) < 2 or not spacing > 0:
         return None
     i, j = np.triu_indices(len(xy), k=1)
@@ -186,11 +186,9 @@ def lattice_rect(xy: np.ndarray, spacing: float, min_agreement: float
     near = (length > 0) & (length <= _NEIGHBOUR_REL * np.minimum(nearest[i], nearest[j]))
     if not near.any():
         return None
-    vec, length = vec[near], length[near]
-    z = (length * np.exp(4j * np.arctan2(vec[:, 1], vec[:, 0]))).sum()
-    if abs(z) < min_agreement * float(length.sum()):
+    theta, agreement = lattice_direction(vec[near])
+    if agreement < min_agreement:
         return None
-    theta = float(np.angle(z)) / 4.0
     u = np.array([np.cos(theta), np.sin(theta)])
     t, s = xy @ u, xy @ np.array([-u[1], u[0]])
     theta += float(np.arctan(lattice_turn(t, s, spacing)))
