@@ -366,7 +366,7 @@ def _bboxes(order: np.ndarray, starts: np.ndarray, ends: np.ndarray, shape: tupl
     (flat indices of an image of ``shape`` (H, W), each run in memory order: its first and last rows are
     at its ends)."""
     h, w = (int(x) for x in shape)
-    uu = np.take(_column_of_pixel(h, w), order)
+    uu = np.take(_column_of_pixel(h, w), order, mode="clip")  # (in range: no bounds check)
     return np.stack([np.minimum.reduceat(uu, starts), order[starts] // w,
                      np.maximum.reduceat(uu, starts), order[ends - 1] // w], 1)
 
@@ -376,8 +376,9 @@ _BACKGROUND_MIN_PIXELS = 200_000
 
 
 def _segment_sums(values: np.ndarray, idx: np.ndarray, starts: np.ndarray) -> np.ndarray:
-    """float64 sums of ``values`` (first axis: flat pixels) gathered at ``idx``, per segment."""
-    return np.add.reduceat(np.take(values, idx, axis=0), starts, axis=0, dtype=np.float64)
+    """float64 sums of ``values`` (first axis: flat pixels) gathered at ``idx`` (flat pixel
+    indices, so in range: gathered without a bounds check), per segment."""
+    return np.add.reduceat(np.take(values, idx, axis=0, mode="clip"), starts, axis=0, dtype=np.float64)
 
 
 def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray, count: np.ndarray,
@@ -397,7 +398,7 @@ def _region_stats(capture: Capture, idx: np.ndarray, starts: np.ndarray, count: 
         # each column is summed in the same order
         columns = []
         for plane in planes:
-            values = np.take(plane.reshape(-1), idx)
+            values = np.take(plane.reshape(-1), idx, mode="clip")  # (in range; 25% faster unchecked)
             if zero_nan:
                 np.copyto(values, np.float32(0), where=np.isnan(values))
             columns.append(np.add.reduceat(values, starts, dtype=np.float64))

@@ -50,7 +50,7 @@ from pydantic import Field
 
 from framework import geometry
 from framework.hookspecs import hookimpl
-from framework.parallel import background
+from framework.parallel import background, shared_map
 from framework.robust import MAD_TO_SIGMA
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
@@ -343,9 +343,11 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray,
 
     inv_window = inv_count(window_px)
     inv_smooth = inv_count(smooth_px) if smooth_px > 1 else None
-    dev = None
     normal_planes = normals if isinstance(normals, tuple) else cv2.split(normals)
-    for plane, n in zip(planes, normal_planes, strict=True):
+
+    def along_normal(k: int) -> np.ndarray:
+        # coordinate k's share of (P_smooth - P_window) . n
+        plane = planes[k]
         if inv_smooth is None:
             d = plane.copy()
         else:
@@ -354,11 +356,13 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray,
         mean = geometry.box_sum(plane, window_px)
         mean *= inv_window
         d -= mean
-        d *= n  # NaN where the normal is unknown
-        if dev is None:
-            dev = d
-        else:
-            dev += d
+        d *= normal_planes[k]  # NaN where the normal is unknown
+        return d
+
+    # the three coordinates on both threads (the helper joins once free), summed in order
+    dev, dy, dz = shared_map(along_normal, (0, 1, 2))
+    dev += dy
+    dev += dz
     np.abs(dev, out=dev)
     dev[~(valid & np.isfinite(dev))] = 0.0
     return dev
