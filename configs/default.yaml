@@ -114,6 +114,8 @@ routes:
         max_covered_fraction: 0.1 # ... the same for a pack's rectangle
         pack_lattice_axes: true  # beyond the paper: the rectangle's sides follow the products' rows
                                  # (a pack with a top missing is not turned off them)
+        max_pack_side_m: 0.7     # beyond the paper: a "pack" longer than 0.7 m or of more than 48 products
+        max_pack_products: 48    # is packs pressed together that came out as one: a failure, not an item
   noise: drop                    # small regions without a circle (film fragments)
   support: drop                  # floor and pallet deck: never offered as items
 

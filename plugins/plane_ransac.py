@@ -408,6 +408,12 @@ class PlaneRansac(Stage):
         lattice_min_agreement: float = Field(default=0.5, ge=0.0, le=1.0)
         """``pack_lattice_axes``: how well the neighbour directions must agree with one square
         lattice (1 perfectly, 0 hexagonal); below, the minimum-area rectangle stays."""
+        max_pack_side_m: float = Field(default=0.0, ge=0.0, le=10.0)
+        """Beyond the paper, 0 = off: a pack whose rectangle is longer than this is not offered but
+        returned as a failure ("merged packs?"): packs pressed together with no visible gap came out
+        as one, and a robot sent to it would grab several at once."""
+        max_pack_products: int = Field(default=0, ge=0, le=100000)
+        """Beyond the paper, 0 = off: likewise for a pack of more products than this."""
 
     params: Params
 
@@ -529,6 +535,13 @@ class PlaneRansac(Stage):
             return PoseFailure(f"degenerate rectangle: {sx:.3f} x {sy:.3f} m (min_side_m {p.min_side_m})",
                                region_ids=ids)
         products = len(np.unique(np.asarray(centres), axis=0))  # pieces of one top share its centre
+        too_long = 0.0 < p.max_pack_side_m < sx
+        if too_long or 0 < p.max_pack_products < products:
+            limit = (f"max_pack_side_m {p.max_pack_side_m:g}" if too_long
+                     else f"max_pack_products {p.max_pack_products}")
+            return PoseFailure(f"merged packs? a {sx:.3f} x {sy:.3f} m pack of {products} products is larger than "
+                               f"one pack ({limit}): packs pressed together with no visible gap, not offered",
+                               region_ids=ids)
         fill = min(1.0, products * spacing * spacing / (sx * sy))
         pose = pose_from_rect(normal, origin, e1, e2, centre, axis)
         return Item(kind="shrink_wrap", pose=pose, size=(sx, sy), score=float(ratio * fill), region_ids=ids)

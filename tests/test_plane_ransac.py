@@ -239,6 +239,27 @@ def test_two_packs_each_get_their_rectangle():
     np.testing.assert_allclose(items[0].center[:2], (-half, 0.0), atol=0.002)
 
 
+def test_packs_pressed_together_into_one_oversized_pack_are_a_failure_not_an_item():
+    # two 3 x 4 packs touching with no gap: one 3 x 8 lattice of 24 tops, 0.64 x 0.24 m
+    discs = sb.pack(-0.16, 0.0, 3, 4, 0.08, 0.015, 0.30) + sb.pack(0.16, 0.0, 3, 4, 0.08, 0.015, 0.30)
+    scene = sb.Scene(discs=discs)
+    cam = sb.camera(320, 256, fx=400.0)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    groups = SurfaceGraphGrouper().group(cap, regions, tuple(int(r) for r in regions.ids)).groups
+    assert len(groups) == 1 and len(groups[0].region_ids) == 24
+    merged = PlaneRansac().estimate(cap, regions, groups[0])  # (off by default: offered as one)
+    np.testing.assert_allclose(merged.size, (0.64, 0.24), atol=0.003)
+    assert PlaneRansac(PlaneRansac.Params(max_pack_side_m=0.7, max_pack_products=24)).estimate(
+        cap, regions, groups[0]).size == merged.size  # within both limits
+    too_long = PlaneRansac(PlaneRansac.Params(max_pack_side_m=0.5)).estimate(cap, regions, groups[0])
+    assert isinstance(too_long, PoseFailure) and too_long.region_ids == groups[0].region_ids
+    assert too_long.reason.startswith("merged packs? a 0.63") and "24 products" in too_long.reason
+    assert "max_pack_side_m 0.5" in too_long.reason
+    too_many = PlaneRansac(PlaneRansac.Params(max_pack_products=12)).estimate(cap, regions, groups[0])
+    assert isinstance(too_many, PoseFailure) and "max_pack_products 12" in too_many.reason
+
+
 def test_degenerate_groups_are_failures_with_reasons():
     box = sb.BoxTop(0.0, 0.0, 0.30, 0.20, 0.40)
     scene = sb.Scene(boxes=[box])
