@@ -108,6 +108,8 @@ routes:
         film_valley_split: true  # beyond the paper: cut a pack along a lattice line where the film between its
                                  # products lies 3.5 mm (and 3 x the tops' noise) below the lines beside it: the
                                  # films of two packs pressed together wrap down into their joint
+        film_cut_lattice_veto: true # ... but not a pack of a lattice two other packs show into parts of lattices
+                                 # no other pack shows (a crease in one pack's film halved it)
     pose:
       plugin: plane_ransac
       params:

@@ -432,6 +432,11 @@ class SurfaceGraphGrouper(Stage):
         """... only in a layer whose top heights scatter about its plane by more than this (robust
         standard deviation, metres): a precise sensor's real height steps (a can's lid inside its
         rim) stay, a noisy sensor's depth errors go."""
+        film_cut_lattice_veto: bool = False
+        """Beyond the paper: a film-valley cut (``film_valley_split``) is undone when the pack it
+        cut has a complete lattice that ``lattice_min_support`` other packs of its spacing show,
+        while no other pack shows the lattice of any of its parts: the cut halved a pack of the
+        scene's pack size along a crease of its own film, as the lattice prior would see it."""
         lattice_min_support: int = Field(default=1, ge=1)
         """Packs that must show a lattice before it is used to split others (``lattice_prior``)."""
         lattice_min_side: int = Field(default=1, ge=1, le=10)
@@ -534,6 +539,8 @@ class SurfaceGraphGrouper(Stage):
         kept_edges: list[np.ndarray] = []
         cut_edges: list[np.ndarray] = []
         packs: list[tuple[PackSplit, float, np.ndarray]] = []
+        group_of: dict[int, int] = {}  # id() of a pack's split -> its position in groups
+        film_cuts: list[tuple[PackSplit, list[PackSplit], tuple[np.ndarray, np.ndarray, float, np.ndarray]]] = []
         for nodes, plane_n in layers:
             lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
             memo: dict[tuple[bytes, ...], list[tuple[np.ndarray, np.ndarray, float, float]]] = {}
@@ -555,8 +562,10 @@ class SurfaceGraphGrouper(Stage):
                 nodes = nodes[nodes != hub]
                 lp, ll = self._candidate_edges(nodes, pairs, lengths, centres, plane_n)
                 splits = self._layer_splits(nodes, lp, ll, centres, plane_n, focal_px, memo)
+            layer_cuts: list[tuple[PackSplit, list[PackSplit]]] = []
             if p.film_valley_split:
-                splits = self.split_film_valleys(splits, centres, lp, plane_n, capture, regions, ids, focal_px)
+                splits = self.split_film_valleys(splits, centres, lp, plane_n, capture, regions, ids, focal_px,
+                                                 layer_cuts)
             nan = float("nan")
             splits += [PackSplit(np.array([k]), np.zeros(0, dtype=np.int64), nan, nan) for k in set_aside]
             layer_spacing = float(np.median(ll)) if len(ll) else float("nan")
@@ -565,6 +574,7 @@ class SurfaceGraphGrouper(Stage):
                 kept[split.edges] = True
                 if len(split.nodes) < p.min_pack_products:
                     continue
+                group_of[id(split)] = len(groups)
                 packs.append((split, layer_spacing, plane_n))
                 groups.append(self._make_group(split, ids, centres, areas, lp, ll, layer_spacing, plane_n,
                                                members))
@@ -572,6 +582,10 @@ class SurfaceGraphGrouper(Stage):
                 tolerances.append(split.tolerance_m)
             kept_edges.append(lp[kept])
             cut_edges.append(lp[~kept])
+            film_cuts.extend((parent, parts, (lp, ll, layer_spacing, plane_n)) for parent, parts in layer_cuts)
+        if p.film_cut_lattice_veto and film_cuts and len(groups) > 1:
+            groups, medians, tolerances, packs = self.undo_film_cuts(
+                film_cuts, group_of, groups, medians, tolerances, packs, ids, centres, areas, members)
         if p.lattice_prior and len(groups) > 1:
             groups, medians, tolerances = self.split_by_lattice(groups, medians, tolerances, packs, centres,
                                                                 capture, regions, ids, focal_px)
@@ -743,10 +757,12 @@ class SurfaceGraphGrouper(Stage):
 
     def split_film_valleys(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
                            plane_n: np.ndarray, capture: Capture, regions: Regions, ids: np.ndarray,
-                           focal_px: float) -> list[PackSplit]:
+                           focal_px: float, cuts: list[tuple[PackSplit, list[PackSplit]]] | None = None
+                           ) -> list[PackSplit]:
         """Each pack cut along its film valleys (``film_valley_split``): the measured points of its
         image box that lie on no product top and between ``film_min_depth_m`` and
-        ``film_max_depth_m`` below its tops are the film between its products."""
+        ``film_max_depth_m`` below its tops are the film between its products. Each cut made is
+        appended to ``cuts`` as ``(pack, its parts)``."""
         p = self.params
         out: list[PackSplit] = []
         top_ids = np.asarray(ids, dtype=np.int64)
@@ -769,7 +785,10 @@ class SurfaceGraphGrouper(Stage):
             parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts - origin) @ basis,
                                       height, min_drop, p.lattice_min_side,
                                       p.film_valley_min_part)
-            out.extend(split_by_parts(split, parts, local[pairs[split.edges]]))
+            pieces = split_by_parts(split, parts, local[pairs[split.edges]])
+            if cuts is not None and len(pieces) > 1:
+                cuts.append((split, pieces))
+            out.extend(pieces)
         return out
 
     def film_points(self, c: np.ndarray, pos: np.ndarray, spacing_m: float, plane_n: np.ndarray,
@@ -799,6 +818,55 @@ class SurfaceGraphGrouper(Stage):
         height = pts @ plane_n - float(np.median(c @ plane_n))  # negative: below the tops
         film = (height <= -p.film_min_depth_m) & (height >= -p.film_max_depth_m)
         return pts[film], height[film]
+
+    def undo_film_cuts(self, film_cuts: list[tuple[PackSplit, list[PackSplit],
+                                                   tuple[np.ndarray, np.ndarray, float, np.ndarray]]],
+                       group_of: dict[int, int], groups: list[Group], medians: list[float],
+                       tolerances: list[float], packs: list[tuple[PackSplit, float, np.ndarray]],
+                       ids: np.ndarray, centres: np.ndarray, areas: np.ndarray, members: dict[int, np.ndarray]
+                       ) -> tuple[list[Group], list[float], list[float], list[tuple[PackSplit, float, np.ndarray]]]:
+        """The packs with the film-valley cuts that ``film_cut_lattice_veto`` undoes made whole
+        again (each in place of its first part); the lattices compared are those of the packs as
+        cut, so one cut's parts never count as each other's witnesses."""
+        p = self.params
+        dims: list[tuple[int, int] | None] = []
+        for g, (split, _, plane_n) in zip(groups, packs, strict=True):
+            site = lattice_sites(centres[split.nodes], g.info["spacing_m"], plane_n)
+            dims.append(tuple(sorted(site[0])) if site is not None and site[0][0] * site[0][1] == len(split.nodes)
+                        else None)
+        spacing = np.array([g.info["spacing_m"] for g in groups])
+        undone: dict[int, tuple[Group, tuple[PackSplit, float, np.ndarray]]] = {}  # first part -> whole pack
+        dropped: set[int] = set()
+        for parent, parts, (lp, ll, layer_spacing, plane_n) in film_cuts:
+            at = [group_of.get(id(part)) for part in parts]
+            if any(k is None for k in at):
+                continue  # a part too small to be a pack: the cut stands
+            whole = self._make_group(parent, ids, centres, areas, lp, ll, layer_spacing, plane_n, members)
+            site = lattice_sites(centres[parent.nodes], whole.info["spacing_m"], plane_n)
+            if site is None or site[0][0] * site[0][1] != len(parent.nodes):
+                continue  # the whole is no complete lattice: nothing to compare
+            others = [j for j in range(len(groups)) if j not in at and dims[j] is not None
+                      and abs(spacing[j] - whole.info["spacing_m"])
+                      <= max(p.tolerance_floor_m, p.tolerance_rel * whole.info["spacing_m"])]
+            shown = sum(dims[j] == tuple(sorted(site[0])) for j in others)
+            parts_shown = sum(dims[j] == dims[k] for k in at for j in others)
+            if shown >= p.lattice_min_support and parts_shown == 0 and all(dims[k] is not None for k in at):
+                undone[at[0]] = (whole, (parent, layer_spacing, plane_n))
+                dropped.update(at[1:])
+        if not undone:
+            return groups, medians, tolerances, packs
+        out_g, out_m, out_t, out_p = [], [], [], []
+        for k, (g, m, t, pk) in enumerate(zip(groups, medians, tolerances, packs, strict=True)):
+            if k in dropped:
+                continue
+            if k in undone:
+                g, pk = undone[k]
+                m, t = pk[0].median_m, pk[0].tolerance_m
+            out_g.append(g)
+            out_m.append(m)
+            out_t.append(t)
+            out_p.append(pk)
+        return out_g, out_m, out_t, out_p
 
     def split_by_lattice(self, groups: list[Group], medians: list[float], tolerances: list[float],
                          packs: list[tuple[PackSplit, float, np.ndarray]], centres: np.ndarray,

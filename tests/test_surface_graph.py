@@ -522,3 +522,48 @@ def test_layer_splits_reuse_unchanged_components_when_linked_again():
     again = packs(without, memo)  # and B's reused packs must point at B's edges, which now come earlier
     assert again == packs(without, None)
     assert [len(n) for n, _, _ in again] == [5, 6, 1] and len(memo) == 4
+
+
+@pytest.mark.parametrize("witness_grid", [(3, 4), (2, 3)])
+def test_a_film_cut_that_halves_a_pack_of_the_scenes_pack_size_is_undone(monkeypatch, witness_grid):
+    """Beyond the paper: three 3x4 packs stand apart, two more packs of ``witness_grid`` too; a
+    (faked) film valley cuts the first 3x4 pack into two 3x2 halves. With 3x4 shown by the other
+    two 3x4 packs and 3x2 by none, ``film_cut_lattice_veto`` makes it whole again; where other
+    packs do show the halves' 2x3 lattice, the cut stands."""
+    import plugins.surface_graph as sg
+
+    calls = []
+
+    def halve_first_pack(xy, *args):
+        calls.append(len(xy))
+        parts = np.zeros(len(xy), np.int64)
+        if len(calls) == 1:  # only the first pack the rule looks at
+            parts[xy[:, 0] > np.median(xy[:, 0])] = 1
+        return parts
+
+    monkeypatch.setattr(sg, "film_valley_split", halve_first_pack)
+    cam = sb.camera(640, 480, fx=450.0)
+    discs = []
+    for x, y in ((-0.42, -0.2), (0.0, -0.2), (0.42, -0.2)):
+        discs += sb.pack(x, y, 3, 4, BOTTLE_S, 0.015, 0.30)
+    for x in (-0.25, 0.25):
+        discs += sb.pack(x, 0.25, *witness_grid, BOTTLE_S, 0.015, 0.30)
+    scene = sb.Scene(discs=discs)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    ids = tuple(int(r) for r in regions.ids)
+    base = dict(film_valley_split=True, film_valley_min_part=3)
+    cut = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**base)).group(cap, regions, ids)
+    assert calls[0] == 12 and sum(len(g.region_ids) == 6 for g in cut.groups) == 2 + 2 * (witness_grid == (2, 3))
+    calls.clear()
+    vetoed = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(**base, film_cut_lattice_veto=True,
+                                                            lattice_min_support=2)).group(cap, regions, ids)
+    sizes = sorted(len(g.region_ids) for g in vetoed.groups)
+    if witness_grid == (3, 4):
+        assert sizes == [12] * 5  # the halves made whole: five complete 3x4 packs
+        for g in vetoed.groups:
+            c = np.asarray(g.info["centres_m"])
+            assert np.ptp(c[:, 0]) == pytest.approx(3 * BOTTLE_S, abs=0.005)
+            assert np.ptp(c[:, 1]) == pytest.approx(2 * BOTTLE_S, abs=0.005)
+    else:
+        assert sizes == [6, 6, 6, 6, 12, 12]  # 2x3 is a pack size here: the cut stands
