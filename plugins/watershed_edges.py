@@ -156,15 +156,16 @@ class WatershedEdges(Stage):
         limit_px = 2 * max(capture.shape) + 1  # a wider box window sees no more pixels
         smooth_px = odd_at_least_1(metres_to_px(p.smooth_m, fp, limit_px))
         window_px = max(3, odd_at_least_1(metres_to_px(p.curvature_window_m, fp, limit_px)))
-        planes = capture.filled_planes
 
         def image_maps() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             # luminance, depth steps and bridgeable dropouts need no normals: they run on the
-            # second core while the normals and the curvature are computed (same results)
+            # second core while the normals and the curvature are computed (same results); the
+            # luminance first, while the main thread fills the coordinate planes
             l_raw = luminance_gradient(capture.intensity, p.luminance_blur_px, p.luminance_contrast)
             l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
             z = capture.points[..., 2]
-            step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, planes[2], p.step_span_px)
+            step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, capture.filled_planes[2],
+                                                  p.step_span_px)
             span = p.hole_max_span_steps * thr if p.hole_max_span_steps > 0 else np.inf
             holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px), z, span)
             if p.bridge_min_valid_frac < 1.0:
@@ -181,6 +182,7 @@ class WatershedEdges(Stage):
             return l, step, holes
 
         side = background(image_maps)
+        planes = capture.filled_planes
         dev = surface_deviation(capture.points, valid, capture.normal_planes, smooth_px, window_px, planes)
         scale = max(p.crease_depth_m, p.crease_noise_k * robust_sigma(dev, valid))
         c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
