@@ -584,8 +584,9 @@ class SurfaceGraphGrouper(Stage):
             cut_edges.append(lp[~kept])
             film_cuts.extend((parent, parts, (lp, ll, layer_spacing, plane_n)) for parent, parts in layer_cuts)
         if p.film_cut_lattice_veto and film_cuts and len(groups) > 1:
-            groups, medians, tolerances, packs = self.undo_film_cuts(
+            groups, medians, tolerances, packs, rejoined = self.undo_film_cuts(
                 film_cuts, group_of, groups, medians, tolerances, packs, ids, centres, areas, members)
+            kept_edges.extend(rejoined)  # (the undone cuts' edges are kept after all)
         if p.lattice_prior and len(groups) > 1:
             groups, medians, tolerances = self.split_by_lattice(groups, medians, tolerances, packs, centres,
                                                                 capture, regions, ids, focal_px)
@@ -596,6 +597,9 @@ class SurfaceGraphGrouper(Stage):
         tolerances = [tolerances[i] for i in order]
         kept_p = _stack_pairs(kept_edges)
         cut_p = _stack_pairs(cut_edges)
+        if len(kept_p) and len(cut_p):
+            kept_set = {tuple(e) for e in kept_p.tolist()}
+            cut_p = cut_p[[tuple(e) not in kept_set for e in cut_p.tolist()]].reshape(-1, 2)
         seen = {tuple(e) for e in np.concatenate([kept_p, cut_p]).tolist()}
         pruned = np.array([e for e in pairs.tolist() if tuple(e) not in seen], dtype=np.int64).reshape(-1, 2)
         debug = {
@@ -824,10 +828,12 @@ class SurfaceGraphGrouper(Stage):
                        group_of: dict[int, int], groups: list[Group], medians: list[float],
                        tolerances: list[float], packs: list[tuple[PackSplit, float, np.ndarray]],
                        ids: np.ndarray, centres: np.ndarray, areas: np.ndarray, members: dict[int, np.ndarray]
-                       ) -> tuple[list[Group], list[float], list[float], list[tuple[PackSplit, float, np.ndarray]]]:
+                       ) -> tuple[list[Group], list[float], list[float], list[tuple[PackSplit, float, np.ndarray]],
+                                  list[np.ndarray]]:
         """The packs with the film-valley cuts that ``film_cut_lattice_veto`` undoes made whole
-        again (each in place of its first part); the lattices compared are those of the packs as
-        cut, so one cut's parts never count as each other's witnesses."""
+        again (each in place of its first part), and the (E, 2) node pairs of each whole pack's
+        edges; the lattices compared are those of the packs as cut, so one cut's parts never count
+        as each other's witnesses."""
         p = self.params
         dims: list[tuple[int, int] | None] = []
         for g, (split, _, plane_n) in zip(groups, packs, strict=True):
@@ -837,6 +843,7 @@ class SurfaceGraphGrouper(Stage):
         spacing = np.array([g.info["spacing_m"] for g in groups])
         undone: dict[int, tuple[Group, tuple[PackSplit, float, np.ndarray]]] = {}  # first part -> whole pack
         dropped: set[int] = set()
+        rejoined: list[np.ndarray] = []
         for parent, parts, (lp, ll, layer_spacing, plane_n) in film_cuts:
             at = [group_of.get(id(part)) for part in parts]
             if any(k is None for k in at):
@@ -853,8 +860,9 @@ class SurfaceGraphGrouper(Stage):
             if shown >= p.lattice_min_support and parts_shown == 0 and all(dims[k] is not None for k in at):
                 undone[at[0]] = (whole, (parent, layer_spacing, plane_n))
                 dropped.update(at[1:])
+                rejoined.append(lp[parent.edges])
         if not undone:
-            return groups, medians, tolerances, packs
+            return groups, medians, tolerances, packs, rejoined
         out_g, out_m, out_t, out_p = [], [], [], []
         for k, (g, m, t, pk) in enumerate(zip(groups, medians, tolerances, packs, strict=True)):
             if k in dropped:
@@ -866,7 +874,7 @@ class SurfaceGraphGrouper(Stage):
             out_m.append(m)
             out_t.append(t)
             out_p.append(pk)
-        return out_g, out_m, out_t, out_p
+        return out_g, out_m, out_t, out_p, rejoined
 
     def split_by_lattice(self, groups: list[Group], medians: list[float], tolerances: list[float],
                          packs: list[tuple[PackSplit, float, np.ndarray]], centres: np.ndarray,

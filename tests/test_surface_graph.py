@@ -561,6 +561,10 @@ def test_a_film_cut_that_halves_a_pack_of_the_scenes_pack_size_is_undone(monkeyp
     sizes = sorted(len(g.region_ids) for g in vetoed.groups)
     if witness_grid == (3, 4):
         assert sizes == [12] * 5  # the halves made whole: five complete 3x4 packs
+        group_of = {r: k for k, g in enumerate(vetoed.groups) for r in g.region_ids}
+        # ... and the debug edges show the whole pack's edges kept, none cut inside a pack
+        assert all(group_of.get(int(a)) != group_of.get(int(b)) for a, b in vetoed.debug["edges_cut"])
+        assert len(vetoed.debug["edges_kept"]) > len(cut.debug["edges_kept"])
         for g in vetoed.groups:
             c = np.asarray(g.info["centres_m"])
             assert np.ptp(c[:, 0]) == pytest.approx(3 * BOTTLE_S, abs=0.005)
