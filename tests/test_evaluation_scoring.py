@@ -256,3 +256,32 @@ def test_summary_and_json_report_strips_of_occluded_items():
     assert (summary.false_positives, summary.occluded_partial) == (0, 3)
     assert summary_to_json(summary)["occluded_partial_matches"] == 3
     assert scene_to_json(scores[0])["occluded_partial_matches"] == 1
+
+
+def test_refusals_are_counted_by_kind_in_the_summary_json_and_report():
+    from framework.evaluation.metrics import refusal_kind
+    from framework.evaluation.report import markdown, refusal_rows
+    from framework.evaluation.runner import EvalReport, RunEval, RunSpec
+    from framework.types import PoseFailure
+
+    assert refusal_kind("merged packs? a 1.206 x 0.324 m pack of 53 products is larger") == "merged packs?"
+    assert refusal_kind("covered: 80% of its top face lies under surfaces 0.05 m above it") == "covered"
+    assert refusal_kind("plane explains only 20% of 400 points (min_inlier_ratio 0.3)") == "plane explains only"
+    assert refusal_kind("no plane found") == "no plane found"
+    assert refusal_kind("") == "(no reason)"
+    fails = (PoseFailure("merged packs? a 0.9 x 0.3 m pack of 40 products"), PoseFailure("covered: 50% of it"),
+             PoseFailure("merged packs? a 1.1 x 0.3 m pack of 50 products"))
+    items = [gt(item_id="a")]
+    scores = [score_scene(items, Result(items=(det(),), failures=fails[:k], timing_ms={"total": 5.0}), CAM,
+                          scene=f"s{k}") for k in (1, 3)]
+    summary = summarise("cfg", scores, category_order(i.category for i in items))
+    assert summary.refusals == {"merged packs?": 3, "covered": 1}
+    assert list(summary.refusals) == ["merged packs?", "covered"]  # most frequent first
+    assert summary_to_json(summary)["refusals"] == {"merged packs?": 3, "covered": 1}
+    assert scene_to_json(scores[1])["refusals"] == {"merged packs?": 2, "covered": 1}
+    assert summary.categories["all"].cell() == "100.0% (2 / 2)"  # a refusal is no false positive nor a miss
+    report = EvalReport(dataset="d", scenes=("s1", "s3"), categories=("box", "all"), params=EvalParams(),
+                        runs=(RunEval(spec=RunSpec(name="cfg", path=None), scores=tuple(scores), summary=summary),),
+                        skipped=())
+    assert refusal_rows(report) == [["refused as", "cfg"], ["merged packs?", "3"], ["covered", "1"]]
+    assert "| merged packs? | 3 |" in markdown(report)

@@ -65,7 +65,14 @@ def main(args: argparse.Namespace) -> int:
     import sys
 
     from framework.errors import DepalError
-    from framework.evaluation.report import check_report_dir, metric_rows, table1_rows, text_table, write_report
+    from framework.evaluation.report import (
+        check_report_dir,
+        metric_rows,
+        refusal_rows,
+        table1_rows,
+        text_table,
+        write_report,
+    )
     from framework.evaluation.runner import evaluate
 
     if not args.config and not args.gt_as_results:
@@ -80,6 +87,10 @@ def main(args: argparse.Namespace) -> int:
     print(text_table(table1_rows(report)))
     print()
     print(text_table(metric_rows(report)))
+    refused = refusal_rows(report)
+    if len(refused) > 1:  # items found but not offered (merged packs, covered faces, duplicates, ...)
+        print()
+        print(text_table(refused))
     write_report(report, out, overwrite=args.overwrite)
     print(f"report -> {out}")
     _warn_self_check(report)

@@ -6,6 +6,7 @@ Poses are 4x4 ``camera_from_item`` (metres); errors are reported in millimetres 
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -49,6 +50,9 @@ class SceneScore:
     occluded_partial: int = 0
     """Detections paired with an occluded item below the IoU threshold (its visible strip): not
     false positives (FORMATS.md section 2), counted so the stricter reading can be reported."""
+    refusals: tuple[str, ...] = ()
+    """The kind (:func:`refusal_kind`) of each of the result's failures: items the pipeline found
+    but did not offer (merged packs, covered faces, duplicates, faces cut by the image border)."""
 
     @property
     def failed(self) -> bool:
@@ -223,7 +227,20 @@ def score_scene(gt: Sequence[GroundTruthItem], result: Result, camera: Camera,
         scored=scored, recognised=recognised, matched_det=matching.gt_to_det, iou=matching.iou,
         n_detections=len(dets), false_positives=int(fp.sum()), merges=merges, splits=splits,
         latency_ms=float(total) if total is not None else None,
-        occluded_partial=int(strict_fp.sum() - fp.sum()), **errors)
+        occluded_partial=int(strict_fp.sum() - fp.sum()),
+        refusals=tuple(refusal_kind(f.reason) for f in result.failures), **errors)
+
+
+_KIND_END = re.compile(r"[:?(]|\s\d")
+
+
+def refusal_kind(reason: str) -> str:
+    """A failure reason's kind: its text up to the first colon, question mark (kept), bracket or
+    number ("merged packs? a 1.2 x 0.3 m pack ..." -> "merged packs?", "covered: 80% ..." ->
+    "covered", "plane explains only 20% ..." -> "plane explains only"); at most 48 characters."""
+    m = _KIND_END.search(reason)
+    kind = reason if m is None else reason[:m.start() + (1 if m.group() == "?" else 0)]
+    return kind.strip()[:48] or "(no reason)"
 
 
 def failed_scene_score(scene: str, gt: Sequence[GroundTruthItem], error: str) -> SceneScore:

@@ -69,6 +69,18 @@ def metric_rows(report: EvalReport) -> list[list[str]]:
             *[[lab, *[c[i] for c in cols]] for i, lab in enumerate(labels)]]
 
 
+def refusal_rows(report: EvalReport) -> list[list[str]]:
+    """Header plus one row per kind of refusal (items found but not offered, the results'
+    failures), each run's count side by side, most frequent first; just the header when none."""
+    totals: dict[str, int] = {}
+    for r in report.runs:
+        for kind, n in r.summary.refusals.items():
+            totals[kind] = totals.get(kind, 0) + n
+    kinds = sorted(totals, key=lambda k: (-totals[k], k))
+    return [["refused as", *[r.spec.name for r in report.runs]],
+            *[[kind, *[str(r.summary.refusals.get(kind, 0)) for r in report.runs]] for kind in kinds]]
+
+
 def text_table(rows: list[list[str]]) -> str:
     """Rows as an aligned plain-text table (first row is the header)."""
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
@@ -101,6 +113,10 @@ def markdown(report: EvalReport) -> str:
         "## Errors of recognised items, false positives, merges, splits, latency", "",
         markdown_table(metric_rows(report)), "",
         "![recognition rate per category](rates.png)", ""]
+    refused = refusal_rows(report)
+    if len(refused) > 1:
+        parts += ["## Items found but not offered (the results' failures), by kind", "",
+                  markdown_table(refused), ""]
     if report.failed:
         parts += ["## Failed scenes", ""]
         parts += [f"- {run} / `{scene}`: {err}" for run, scene, err in report.failed]

@@ -3,8 +3,9 @@ statistics (millimetres, degrees, milliseconds)."""
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -85,6 +86,8 @@ class ConfigSummary:
     splits: int
     latency_median_ms: float
     latency_p95_ms: float
+    refusals: dict[str, int] = field(default_factory=dict)
+    """Items found but not offered (the results' failures), counted by kind, most frequent first."""
 
 
 def _num(x: float) -> float | None:
@@ -122,7 +125,8 @@ def summarise(name: str, scores: Sequence[SceneScore], categories: Sequence[str]
         occluded_partial=sum(s.occluded_partial for s in ok),
         merges=sum(s.merges for s in ok), splits=sum(s.splits for s in ok),
         latency_median_ms=float(np.median(lat)) if lat.size else float("nan"),
-        latency_p95_ms=float(np.percentile(lat, 95)) if lat.size else float("nan"))
+        latency_p95_ms=float(np.percentile(lat, 95)) if lat.size else float("nan"),
+        refusals=dict(sorted(Counter(k for s in ok for k in s.refusals).items(), key=lambda kv: (-kv[1], kv[0]))))
 
 
 def summary_to_json(summary: ConfigSummary) -> dict[str, Any]:
@@ -142,6 +146,7 @@ def summary_to_json(summary: ConfigSummary) -> dict[str, Any]:
         "merges": summary.merges,
         "splits": summary.splits,
         "latency_ms": {"median": _num(summary.latency_median_ms), "p95": _num(summary.latency_p95_ms)},
+        "refusals": dict(summary.refusals),
     }
 
 
@@ -159,4 +164,5 @@ def scene_to_json(score: SceneScore) -> dict[str, Any]:
             "recognised": score.n_recognised, "detections": score.n_detections,
             "false_positives": score.false_positives, "occluded_partial_matches": score.occluded_partial,
             "merges": score.merges, "splits": score.splits,
-            "latency_ms": _num(score.latency_ms) if score.latency_ms is not None else None, "items": items}
+            "latency_ms": _num(score.latency_ms) if score.latency_ms is not None else None,
+            "refusals": dict(Counter(score.refusals)), "items": items}
