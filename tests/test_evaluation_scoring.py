@@ -266,7 +266,10 @@ def test_refusals_are_counted_by_kind_in_the_summary_json_and_report():
 
     assert refusal_kind("merged packs? a 1.206 x 0.324 m pack of 53 products is larger") == "merged packs?"
     assert refusal_kind("covered: 80% of its top face lies under surfaces 0.05 m above it") == "covered"
-    assert refusal_kind("plane explains only 20% of 400 points (min_inlier_ratio 0.3)") == "plane explains only"
+    assert refusal_kind("plane explains only 20% of 400 points (min_inlier_ratio 0.3)") == \
+        "plane explains only #% of # points"
+    assert refusal_kind("only 12 of 40 points support the best cylinder") == \
+        "only # of # points support the best cylinder"
     assert refusal_kind("no plane found") == "no plane found"
     assert refusal_kind("") == "(no reason)"
     fails = (PoseFailure("merged packs? a 0.9 x 0.3 m pack of 40 products"), PoseFailure("covered: 50% of it"),

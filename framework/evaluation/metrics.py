@@ -231,16 +231,18 @@ def score_scene(gt: Sequence[GroundTruthItem], result: Result, camera: Camera,
         refusals=tuple(refusal_kind(f.reason) for f in result.failures), **errors)
 
 
-_KIND_END = re.compile(r"[:?(]|\s\d")
+_KIND_END = re.compile(r"[:?(]")
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 
 def refusal_kind(reason: str) -> str:
-    """A failure reason's kind: its text up to the first colon, question mark (kept), bracket or
-    number ("merged packs? a 1.2 x 0.3 m pack ..." -> "merged packs?", "covered: 80% ..." ->
-    "covered", "plane explains only 20% ..." -> "plane explains only"); at most 48 characters."""
+    """A failure reason's kind: its text up to the first colon, question mark (kept) or bracket,
+    numbers replaced by ``#``, at most 48 characters ("merged packs? a 1.2 x 0.3 m pack ..." ->
+    "merged packs?", "covered: 80% ..." -> "covered", "only 12 of 40 points support the best
+    cylinder" -> "only # of # points support the best cylinder")."""
     m = _KIND_END.search(reason)
     kind = reason if m is None else reason[:m.start() + (1 if m.group() == "?" else 0)]
-    return kind.strip()[:48] or "(no reason)"
+    return _NUMBER.sub("#", kind).strip()[:48].rstrip() or "(no reason)"
 
 
 def failed_scene_score(scene: str, gt: Sequence[GroundTruthItem], error: str) -> SceneScore:
