@@ -583,6 +583,7 @@ class SurfaceGraphGrouper(Stage):
             kept_edges.append(lp[kept])
             cut_edges.append(lp[~kept])
             film_cuts.extend((parent, parts, (lp, ll, layer_spacing, plane_n)) for parent, parts in layer_cuts)
+        rejoined: list[np.ndarray] = []
         if p.film_cut_lattice_veto and film_cuts and len(groups) > 1:
             groups, medians, tolerances, packs, rejoined = self.undo_film_cuts(
                 film_cuts, group_of, groups, medians, tolerances, packs, ids, centres, areas, members)
@@ -597,7 +598,7 @@ class SurfaceGraphGrouper(Stage):
         tolerances = [tolerances[i] for i in order]
         kept_p = _stack_pairs(kept_edges)
         cut_p = _stack_pairs(cut_edges)
-        if len(kept_p) and len(cut_p):
+        if rejoined and len(cut_p):
             kept_set = {tuple(e) for e in kept_p.tolist()}
             cut_p = cut_p[[tuple(e) not in kept_set for e in cut_p.tolist()]].reshape(-1, 2)
         seen = {tuple(e) for e in np.concatenate([kept_p, cut_p]).tolist()}
@@ -835,11 +836,9 @@ class SurfaceGraphGrouper(Stage):
         edges; the lattices compared are those of the packs as cut, so one cut's parts never count
         as each other's witnesses."""
         p = self.params
-        dims: list[tuple[int, int] | None] = []
-        for g, (split, _, plane_n) in zip(groups, packs, strict=True):
-            site = lattice_sites(centres[split.nodes], g.info["spacing_m"], plane_n)
-            dims.append(tuple(sorted(site[0])) if site is not None and site[0][0] * site[0][1] == len(split.nodes)
-                        else None)
+        sites = [lattice_sites(centres[split.nodes], g.info["spacing_m"], plane_n)
+                 for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
+        dims = [None if d is None else tuple(sorted(d)) for d in complete_dims(sites, [sp for sp, _, _ in packs])]
         spacing = np.array([g.info["spacing_m"] for g in groups])
         undone: dict[int, tuple[Group, tuple[PackSplit, float, np.ndarray]]] = {}  # first part -> whole pack
         dropped: set[int] = set()
@@ -849,13 +848,13 @@ class SurfaceGraphGrouper(Stage):
             if any(k is None for k in at):
                 continue  # a part too small to be a pack: the cut stands
             whole = self._make_group(parent, ids, centres, areas, lp, ll, layer_spacing, plane_n, members)
-            site = lattice_sites(centres[parent.nodes], whole.info["spacing_m"], plane_n)
-            if site is None or site[0][0] * site[0][1] != len(parent.nodes):
+            whole_dims = complete_dims([lattice_sites(centres[parent.nodes], whole.info["spacing_m"], plane_n)],
+                                       [parent])[0]
+            if whole_dims is None:
                 continue  # the whole is no complete lattice: nothing to compare
             others = [j for j in range(len(groups)) if j not in at and dims[j] is not None
-                      and abs(spacing[j] - whole.info["spacing_m"])
-                      <= max(p.tolerance_floor_m, p.tolerance_rel * whole.info["spacing_m"])]
-            shown = sum(dims[j] == tuple(sorted(site[0])) for j in others)
+                      and self._same_spacing(spacing[j], whole.info["spacing_m"])]
+            shown = sum(dims[j] == tuple(sorted(whole_dims)) for j in others)
             parts_shown = sum(dims[j] == dims[k] for k in at for j in others)
             if shown >= p.lattice_min_support and parts_shown == 0 and all(dims[k] is not None for k in at):
                 undone[at[0]] = (whole, (parent, layer_spacing, plane_n))
@@ -894,8 +893,7 @@ class SurfaceGraphGrouper(Stage):
             and ids is not None and focal_px > 0 else None  # what the film tests read
         sites = [lattice_sites(centres[split.nodes], g.info["spacing_m"], plane_n)
                  for g, (split, _, plane_n) in zip(groups, packs, strict=True)]
-        dims = [s[0] if s is not None and s[0][0] * s[0][1] == len(split.nodes) else None  # complete lattices
-                for s, (split, _, _) in zip(sites, packs, strict=True)]
+        dims = complete_dims(sites, [split for split, _, _ in packs])
         spacing = np.array([g.info["spacing_m"] for g in groups])
         # (group, median, tolerance, complete lattice dims, lattice with empty sites, plane normal)
         out: list[tuple[Group, float, float, tuple[int, int] | None, tuple | None, np.ndarray]] = []
@@ -955,10 +953,13 @@ class SurfaceGraphGrouper(Stage):
 
     def _shapes(self, i: int, dims: list[tuple[int, int] | None], spacing: np.ndarray) -> list[tuple[int, int]]:
         """Sorted complete lattice ``dims`` of the other packs of pack ``i``'s spacing."""
-        p = self.params
-        tol = max(p.tolerance_floor_m, p.tolerance_rel * spacing[i])
         return [tuple(sorted(d)) for j, d in enumerate(dims)
-                if j != i and d is not None and abs(spacing[j] - spacing[i]) <= tol]
+                if j != i and d is not None and self._same_spacing(spacing[j], spacing[i])]
+
+    def _same_spacing(self, a: float, b: float) -> bool:
+        """Whether spacing ``a`` is ``b``'s within the median cut's tolerance at ``b``."""
+        p = self.params
+        return abs(a - b) <= max(p.tolerance_floor_m, p.tolerance_rel * b)
 
     def _units(self, i: int, dims: list[tuple[int, int] | None], spacing: np.ndarray, shown: int
                ) -> list[tuple[int, int]]:
@@ -1162,6 +1163,14 @@ def lattice_sites(centres: np.ndarray, spacing: float, plane_n: np.ndarray
     if len(set(zip(ia.tolist(), ib.tolist(), strict=True))) != k:
         return None
     return (int(ia.max()) + 1, int(ib.max()) + 1), np.stack([ia, ib], axis=1)
+
+
+def complete_dims(sites: list[tuple[tuple[int, int], np.ndarray] | None], splits: list[PackSplit]
+                  ) -> list[tuple[int, int] | None]:
+    """Per pack, the dims of its :func:`lattice_sites` when every site holds a product (a complete
+    lattice), else None."""
+    return [s[0] if s is not None and s[0][0] * s[0][1] == len(split.nodes) else None
+            for s, split in zip(sites, splits, strict=True)]
 
 
 def tops_depth_noise(regions: Regions, pos: np.ndarray, plane_n: np.ndarray) -> float:
