@@ -138,6 +138,25 @@ class ImageBorderSpec(_Strict):
     that a fully seen face stays clear of."""
 
 
+class WorkAreaSpec(_Strict):
+    """Running the stages on the part of the view that holds the load (see
+    ``framework.work_area``): the bare floor around it is cropped away."""
+
+    enabled: bool = True
+    """Crop each capture to what stands above the ground, plus ``margin_m`` of floor."""
+    min_height_m: float = Field(default=0.03, gt=0.0, le=1.0)
+    """A point this far above the ground plane stands on it (pallet decks are 0.1-0.17 m)."""
+    margin_m: float = Field(default=0.1, ge=0.0, le=5.0)
+    """Floor kept around the raised area, metres (pixels at the load's depth)."""
+    ground_tol_m: float = Field(default=0.02, gt=0.0, le=0.5)
+    """Inlier distance of the ground plane's RANSAC fit."""
+    beyond_max_frac: float = Field(default=0.005, ge=0.0, le=0.5)
+    """The ground has at most this fraction of the measured points beyond it (else the plane
+    beyond is tried): the lowest plane, not a layer of the load."""
+    max_keep_fraction: float = Field(default=0.85, gt=0.0, le=1.0)
+    """A crop keeping more than this fraction of the image is not made (it would save little)."""
+
+
 class PhotometricSpec(_Strict):
     """Lifting a dim intensity image before the stages (see ``framework.photometric``)."""
 
@@ -171,6 +190,8 @@ class PipelineConfig(_Strict):
     """Items cut by the edge of the view: rejected with a reason."""
     photometric: PhotometricSpec = Field(default_factory=PhotometricSpec)
     """A dim intensity image is lifted to a usable level before the stages."""
+    work_area: WorkAreaSpec = Field(default_factory=WorkAreaSpec)
+    """The stages see the load and a margin of floor around it, not the whole view."""
 
 
 @dataclass(frozen=True)

@@ -22,6 +22,7 @@ from framework.photometric import normalised_capture
 from framework.plugin_manager import build_registry, get_plugin_manager
 from framework.registry import StageRegistry
 from framework.types import Camera, Capture, Classification, Group, Grouping, Item, PoseFailure, Regions, Result
+from framework.work_area import work_area
 
 TIMING_KEYS = ("segment", "classify", "group", "pose", "total")
 
@@ -108,6 +109,11 @@ class Engine:
         t_start = time.perf_counter()
         capture, _ = normalised_capture(capture, cfg.photometric.percentile, cfg.photometric.min_bright_level)
         self.pm.hook.depal_run_start(capture=capture, context=ctx)
+        view = capture  # the whole view: the border and hidden-item checks are about it
+        if cfg.work_area.enabled:
+            crop = work_area(capture, cfg.work_area, cfg.seed)
+            if crop is not None:
+                capture = capture.cropped(*crop)
 
         regions, ms = self._call("segment", g.segmenter, ctx, capture, None, g.segmenter.segment, capture)
         if not isinstance(regions, Regions) or regions.labels.shape != capture.shape:
@@ -156,15 +162,15 @@ class Engine:
 
         items, rejected = self._apply_roi(items)
         failures.extend(rejected)
-        items, rejected = self._reject_at_border(items, capture)
+        items, rejected = self._reject_at_border(items, view)
         failures.extend(rejected)
-        items, rejected = self._drop_duplicates(items, capture.camera)
+        items, rejected = self._drop_duplicates(items, view.camera)
         failures.extend(rejected)
         items.sort(key=lambda it: float(it.center[2]))
         timing["total"] = (time.perf_counter() - t_start) * 1000.0
         result = Result(items=tuple(items), failures=tuple(failures),
                         timing_ms={k: round(v, 3) for k, v in timing.items()}, scene=capture.name)
-        self.pm.hook.depal_run_finish(capture=capture, context=ctx, result=result)
+        self.pm.hook.depal_run_finish(capture=view, context=ctx, result=result)
         return result
 
     def _apply_roi(self, items: list[Item]) -> tuple[list[Item], list[PoseFailure]]:

@@ -180,6 +180,23 @@ def exact_result_json(result: Result) -> dict[str, Any]:
     return data
 
 
+def in_view(image: np.ndarray, capture: Capture) -> np.ndarray:
+    """A per-pixel map of ``capture`` placed in its whole view (0 outside a work-area crop), so
+    every stage's image lines up with the logged inputs."""
+    if capture.parent is None:
+        return image
+    out = np.zeros(capture.view.shape + image.shape[2:], dtype=image.dtype)
+    (r0, c0), (h, w) = capture.origin, capture.shape
+    out[r0:r0 + h, c0:c0 + w] = image
+    return out
+
+
+def view_uv(uv: np.ndarray, capture: Capture) -> np.ndarray:
+    """(..., 2) pixel coordinates (u, v) of ``capture`` in its whole view."""
+    r0, c0 = capture.origin
+    return uv + np.array([c0, r0], dtype=np.float64) if (r0 or c0) else uv
+
+
 # -- the single mapping from output types to archetypes ------------------------------------------
 class _Renderer:
     """Turns one stage output into archetypes on ``rec``; knows nothing about the engine."""
@@ -201,15 +218,20 @@ class _Renderer:
         self.regions = out
         lab = out.labels
         seg = lab.astype(np.uint16) if lab.max(initial=0) < 65536 else (lab % 65535 + (lab > 0)).astype(np.uint16)
-        self.log2d("segment/regions", rr.SegmentationImage(seg))
+        self.log2d("segment/regions", rr.SegmentationImage(in_view(seg, capture)))
+        if capture.parent is not None:  # the work area the stages saw (framework/work_area.py)
+            (r0, c0), (h, w) = capture.origin, capture.shape
+            self.log2d("segment/work_area", rr.Boxes2D(array=[[c0 - 0.5, r0 - 0.5, c0 + w - 0.5, r0 + h - 0.5]],
+                                                       array_format=rr.Box2DFormat.XYXY, labels=["work area"],
+                                                       colors=0xFFFF00FF))
         for key, arr in out.debug.items():
             a = np.asarray(arr)
             if a.ndim != 2 or a.shape != lab.shape:
                 continue
             if a.dtype == np.bool_:
-                self.log2d(f"segment/debug/{key}", rr.Image(a.astype(np.uint8) * np.uint8(255)))
+                self.log2d(f"segment/debug/{key}", rr.Image(in_view(a.astype(np.uint8) * np.uint8(255), capture)))
             elif np.issubdtype(a.dtype, np.number):
-                self.log2d(f"segment/debug/{key}", rr.Image(to_uint8(a)))
+                self.log2d(f"segment/debug/{key}", rr.Image(in_view(to_uint8(a), capture)))
         self.rec.log("segment/stats", rr.AnyValues(regions=len(out),
                                                      area_m2_total=float(np.sum(out.area_m2))))
 
@@ -220,9 +242,10 @@ class _Renderer:
             if lab not in self.class_ids:
                 self.class_ids[lab] = len(self.class_ids) + 1
         cls = np.array([self.class_ids[lab] for lab in out.labels], dtype=np.uint16)
-        self.log2d("classify/classes", rr.SegmentationImage(label_image(reg.labels, reg.ids, cls)))
+        self.log2d("classify/classes", rr.SegmentationImage(in_view(label_image(reg.labels, reg.ids, cls), capture)))
         if len(reg):
-            b = reg.bbox.astype(np.float32)
+            b = np.concatenate([view_uv(reg.bbox[:, :2], capture), view_uv(reg.bbox[:, 2:], capture)], axis=1)
+            b = b.astype(np.float32)
             text = [f"{int(r)} {lab} {a * 1e4:.0f} cm2" for r, lab, a in zip(reg.ids, out.labels, reg.area_m2,
                                                                             strict=True)]
             self.log2d("classify/regions", rr.Boxes2D(array=b, array_format=rr.Box2DFormat.XYXY,
@@ -232,8 +255,9 @@ class _Renderer:
             c = np.asarray(circle, dtype=np.float64).reshape(-1, 3)
             ok = np.isfinite(c).all(axis=1) & (c[:, 2] > 0)
             names = [str(int(r)) for r in reg.ids[ok]] if c.shape[0] == len(reg) else None
-            self.log2d("classify/circles", rr.Ellipses2D(centers=c[ok, :2], half_sizes=c[ok][:, [2, 2]],
-                                                         labels=names, colors=0xFFFFFFFF))
+            self.log2d("classify/circles", rr.Ellipses2D(centers=view_uv(c[ok, :2], capture),
+                                                         half_sizes=c[ok][:, [2, 2]], labels=names,
+                                                         colors=0xFFFFFFFF))
         values: dict[str, Any] = {"region_id": reg.ids.astype(np.int64), "area_m2": reg.area_m2,
                                   "label": list(out.labels)}
         for key, arr in out.details.items():
@@ -251,7 +275,7 @@ class _Renderer:
         if reg is not None and out.groups:
             gid = np.concatenate([np.full(len(g.region_ids), i + 1) for i, g in enumerate(out.groups)])
             rid = np.concatenate([np.asarray(g.region_ids, dtype=np.int64) for g in out.groups])
-            self.log2d(f"{base}/members", rr.SegmentationImage(label_image(reg.labels, rid, gid)))
+            self.log2d(f"{base}/members", rr.SegmentationImage(in_view(label_image(reg.labels, rid, gid), capture)))
         node_xyz, node_ids = self._nodes(dbg)
         if node_xyz is not None and node_xyz.shape[0]:
             ok = np.isfinite(node_xyz).all(axis=1)
@@ -262,7 +286,7 @@ class _Renderer:
             self.rec.log(f"{base}/nodes", rr.Points3D(node_xyz[ok], colors=colors[ok], radii=0.006,
                                                       labels=[str(int(r)) for r in node_ids[ok]]))
             front = ok & (node_xyz[:, 2] > 0)
-            uv = capture.camera.project(np.where(front[:, None], node_xyz, 1.0))
+            uv = view_uv(capture.camera.project(np.where(front[:, None], node_xyz, 1.0)), capture)
             strips3, strips2, colors_e, n_kept, n_cut = [], [], [], 0, 0
             for key, color in (("edges_kept", KEPT_COLOR), ("edges_cut", CUT_COLOR), ("edges_pruned", PRUNED_COLOR)):
                 if key not in dbg:
@@ -336,7 +360,7 @@ class _Renderer:
             corners = np.stack([it.top_corners() for it in items])
             front = (corners[..., 2] > 0).all(axis=1)
             if front.any():
-                uv = capture.camera.project(corners[front].reshape(-1, 3)).reshape(-1, 4, 2)
+                uv = view_uv(capture.camera.project(corners[front].reshape(-1, 3)), capture).reshape(-1, 4, 2)
                 loops = np.concatenate([uv, uv[:, :1]], axis=1)
                 self.log2d(f"{base}/outline", rr.LineStrips2D(loops, colors=colors[front], radii=1.5,
                                                               labels=[t for t, f in zip(labels, front, strict=True)

@@ -71,6 +71,11 @@ class Capture:
     camera: Camera
     name: str = "capture"
     source: str | None = None
+    origin: tuple[int, int] = (0, 0)
+    """(row, column) of this capture's pixel (0, 0) in the image it was cropped from."""
+    parent: Capture | None = None
+    """The whole view this capture was cropped from (None when it is the whole view): image-wide
+    statistics, such as the sensor's noise, are of the view, not of the crop."""
 
     @cached_property
     def valid(self) -> np.ndarray:
@@ -103,6 +108,25 @@ class Capture:
     @property
     def shape(self) -> tuple[int, int]:
         return self.intensity.shape[0], self.intensity.shape[1]
+
+    @property
+    def view(self) -> Capture:
+        """The whole view: :attr:`parent`, or this capture when it is not a crop."""
+        return self.parent if self.parent is not None else self
+
+    def cropped(self, row0: int, row1: int, col0: int, col1: int) -> Capture:
+        """The rows ``row0:row1`` and columns ``col0:col1`` as a capture of their own: the
+        principal point moves with the crop, so every pixel keeps its ray and 3D point, and
+        ``origin`` and ``parent`` say where it lies in which view."""
+        h, w = self.shape
+        if not (0 <= row0 < row1 <= h and 0 <= col0 < col1 <= w):
+            raise ValueError(f"crop rows {row0}:{row1}, columns {col0}:{col1} outside the {w}x{h} image")
+        cam = replace(self.camera, width=col1 - col0, height=row1 - row0, cx=self.camera.cx - col0,
+                      cy=self.camera.cy - row0)
+        return Capture(np.ascontiguousarray(self.intensity[row0:row1, col0:col1]),
+                       np.ascontiguousarray(self.points[row0:row1, col0:col1]), cam, name=self.name,
+                       source=self.source, origin=(self.origin[0] + row0, self.origin[1] + col0),
+                       parent=self.view)
 
 
 @dataclass(frozen=True, eq=False)

@@ -42,6 +42,7 @@ bridged (``hole_max_diameter_m``, ``bridge_window_m``), except holes between dep
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
 
 import cv2
@@ -54,6 +55,7 @@ from framework.parallel import background, shared_map
 from framework.robust import MAD_TO_SIGMA
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
+from plugins.view_noise import curvature_sigma, step_sigma
 
 _SCHARR_NORM = 32.0  # Scharr 3x3 response to a unit-slope ramp (per pixel)
 
@@ -135,7 +137,8 @@ class WatershedEdges(Stage):
 
     def segment(self, capture: Capture) -> Regions:
         p = self.params
-        fp = pixel_footprint_m(capture.points, capture.valid, capture.camera.fx, capture.camera.fy)
+        view = capture.view  # a crop's pixel footprint is the whole view's (plugins/view_noise.py)
+        fp = pixel_footprint_m(view.points, view.valid, capture.camera.fx, capture.camera.fy)
         factor = working_stride(fp, p.work_pixel_m)
         if factor == 1:
             pieces, debug = self._segment(capture, fp)
@@ -165,7 +168,7 @@ class WatershedEdges(Stage):
             l = (p.luminance_floor + (1.0 - p.luminance_floor) * l_raw).astype(np.float32)
             z = capture.points[..., 2]
             step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, capture.filled_planes[2],
-                                                  p.step_span_px)
+                                                  p.step_span_px, view_sigma)
             span = p.hole_max_span_steps * thr if p.hole_max_span_steps > 0 else np.inf
             holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px), z, span)
             if p.bridge_min_valid_frac < 1.0:
@@ -181,10 +184,15 @@ class WatershedEdges(Stage):
                                            p.bridge_min_valid_frac, p.depth_step_m, dark_gaps)
             return l, step, holes
 
+        def deviation(cap: Capture) -> np.ndarray:
+            return surface_deviation(cap.points, cap.valid, cap.normal_planes, smooth_px, window_px, cap.filled_planes)
+
+        # a crop's noise statistics are the whole view's (plugins/view_noise.py)
+        view_sigma = (lambda k, axis: step_sigma(capture, k, axis)) if capture.parent is not None else None
         side = background(image_maps)
-        planes = capture.filled_planes
-        dev = surface_deviation(capture.points, valid, capture.normal_planes, smooth_px, window_px, planes)
-        scale = max(p.crease_depth_m, p.crease_noise_k * robust_sigma(dev, valid))
+        dev = deviation(capture)
+        scale = max(p.crease_depth_m, p.crease_noise_k * curvature_sigma(capture, dev, deviation,
+                                                                         max(window_px, smooth_px) // 2))
         c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
         l, step, holes = side.result()
         v = edge_value(l, c, p.alpha)
@@ -407,7 +415,8 @@ _SPAN_NOISE_RATIO = 2.0
 
 
 def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
-                              filled: np.ndarray | None = None, span_px: int = 1) -> tuple[np.ndarray, float]:
+                              filled: np.ndarray | None = None, span_px: int = 1,
+                              sigma_of: Callable[[int, int], float] | None = None) -> tuple[np.ndarray, float]:
     """:func:`depth_steps` and the step it used between neighbours, ``max(step_m, noise_k * sigma)``
     metres.
 
@@ -417,6 +426,9 @@ def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, n
     ``max(k * step_m, noise_k * sigma_k)`` (``sigma_k`` of the differences ``k`` apart) are a step
     too, with every pixel between them: a noisy sensor that smooths an item's edge into a ramp of
     intermediate depths (consumer RGB-D) has no single neighbour step above its noise there.
+
+    ``sigma_of(k, axis)``, if given, is ``sigma_k`` along ``axis`` (1 = along rows) measured
+    elsewhere (the whole view of a crop, :func:`plugins.view_noise.step_sigma`).
     """
     zf = np.where(valid, z, 0).astype(np.float32) if filled is None else filled
     dzu = np.subtract(zf[:, 1:], zf[:, :-1])
@@ -425,7 +437,7 @@ def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, n
     np.abs(dzv, out=dzv)
     pair_u = valid[:, 1:] & valid[:, :-1]
     pair_v = valid[1:, :] & valid[:-1, :]
-    thr = max(step_m, noise_k * robust_sigma(dzu, pair_u))
+    thr = max(step_m, noise_k * (robust_sigma(dzu, pair_u) if sigma_of is None else sigma_of(1, 1)))
     su = pair_u & (dzu > thr)
     sv = pair_v & (dzv > thr)
     out = np.zeros(z.shape, bool)
@@ -444,7 +456,7 @@ def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, n
             a, b = (np.s_[:, k:], np.s_[:, :-k]) if axis == 1 else (np.s_[k:, :], np.s_[:-k, :])
             dz = np.abs(np.subtract(zf[a], zf[b]))
             pair = valid[a] & valid[b]
-            thr_k = max(k * step_m, noise_k * robust_sigma(dz, pair))
+            thr_k = max(k * step_m, noise_k * (robust_sigma(dz, pair) if sigma_of is None else sigma_of(k, axis)))
             far = pair & (dz > thr_k)
             for o in range(k + 1):  # the two ends and the ramp between them
                 if axis == 1:

@@ -1,0 +1,109 @@
+"""The work area: the part of the view that holds the load, so the stages skip the bare floor.
+
+A pallet fills about half of a depalletizing camera's view; the rest is floor, which the
+classifier only recognises as ground and drops. Every per-pixel pass of the segmenter and the
+classifier costs in proportion to the pixels it sees, so the engine crops each capture to the
+bounding box of what stands above the ground, plus a metric margin of floor (the classifier
+still sees the ground beside the load, which is how it tells the floor and the pallet deck
+from item tops).
+
+The ground is the lowest large plane in view: a seeded RANSAC plane on an evenly strided
+sample of the measured points, fitted again among the points beyond it while more than
+``beyond_max_frac`` of the sample lies ``3 x ground_tol_m`` farther from the camera (the first
+plane found may be a layer of the load). The classifier's own ground rule is the same (the
+ground has almost nothing below it), so what the crop leaves out is what the classifier would
+call ground: floor at its level with nothing raised on it.
+
+Raised samples are those more than ``min_height_m`` above that plane; an opening on the sample
+grid drops isolated ones (noise, stray returns), and the crop is their bounding box grown by
+``margin_m`` (in pixels at the raised samples' median depth, so more at a nearer load). No crop
+is made when no ground is found, nothing stands on it, or the crop would keep more than
+``max_keep_fraction`` of the image.
+
+Frames: camera (metres); the crop is ``(row0, row1, col0, col1)``, half-open, in image pixels.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from framework.plane_fit import fit_plane
+
+if TYPE_CHECKING:
+    from framework.config import WorkAreaSpec
+    from framework.types import Capture
+
+SAMPLE_POINTS = 20_000
+"""About this many strided samples of the image decide the ground and the raised area."""
+GRID_ALIGN_PX = 8
+"""The crop starts on a multiple of this many pixels, so a stage's strided sample of the crop
+(every 2nd, 4th or 8th pixel) falls on the same pixels as the same sample of the whole view."""
+_RANSAC_ITERATIONS = 100
+_RANSAC_POINTS = 4000
+"""The RANSAC runs on at most this many of the samples (its least-squares refits on all)."""
+_MIN_SAMPLES = 100
+"""Fewer measured samples than this (or beyond the plane, to fit it again): no ground."""
+
+
+def sample_stride(shape: tuple[int, int]) -> int:
+    """Stride along both image axes that leaves about :data:`SAMPLE_POINTS` samples."""
+    return max(1, int(round(np.sqrt(shape[0] * shape[1] / SAMPLE_POINTS))))
+
+
+def ground_plane(samples: np.ndarray, tol_m: float, beyond_max_frac: float, seed: int,
+                 max_descents: int = 4) -> tuple[np.ndarray, float] | None:
+    """The lowest large plane among ``samples`` ((N, 3) float32 finite camera-frame points).
+
+    Returns ``(normal, offset)`` with ``normal . p + offset`` the height above the plane
+    (the normal points towards the camera), or None when no plane is found.
+    """
+    if len(samples) < _MIN_SAMPLES:
+        return None
+    candidates = samples
+    plane = None
+    for _ in range(max_descents + 1):
+        fit = fit_plane(candidates, tol_m, _RANSAC_ITERATIONS, _RANSAC_POINTS, len(candidates), seed)
+        if fit is None:
+            return plane
+        normal, offset = fit[0], float(fit[1])
+        plane = (normal, offset)
+        beyond = samples @ normal.astype(np.float32) + np.float32(offset) < -3.0 * tol_m
+        n_beyond = int(beyond.sum())
+        if n_beyond <= max(beyond_max_frac * len(samples), _MIN_SAMPLES):
+            return plane
+        candidates = samples[beyond]
+    return plane
+
+
+def work_area(capture: Capture, spec: WorkAreaSpec, seed: int) -> tuple[int, int, int, int] | None:
+    """``(row0, row1, col0, col1)`` of the part of ``capture`` to run the stages on, or None
+    for the whole image (see the module docstring)."""
+    h, w = capture.shape
+    s = sample_stride((h, w))
+    grid = capture.points[::s, ::s]
+    ok = capture.valid[::s, ::s]
+    samples = np.ascontiguousarray(grid[ok], dtype=np.float32)
+    plane = ground_plane(samples, spec.ground_tol_m, spec.beyond_max_frac, seed)
+    if plane is None:
+        return None
+    normal, offset = plane
+    with np.errstate(invalid="ignore"):
+        height = grid @ normal.astype(np.float32) + np.float32(offset)
+    raised = (ok & (height > spec.min_height_m)).astype(np.uint8)
+    raised = cv2.morphologyEx(raised, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    rows = np.flatnonzero(raised.any(axis=1))
+    if not rows.size:
+        return None
+    cols = np.flatnonzero(raised.any(axis=0))
+    z = float(np.median(grid[..., 2][raised.astype(bool)]))
+    f = float(np.sqrt(capture.camera.fx * capture.camera.fy))
+    m = int(np.ceil(spec.margin_m * f / z)) + s if z > 0 else max(h, w)
+    r0, r1 = max(0, int(rows[0]) * s - m), min(h, int(rows[-1]) * s + 1 + m)
+    c0, c1 = max(0, int(cols[0]) * s - m), min(w, int(cols[-1]) * s + 1 + m)
+    r0, c0 = r0 - r0 % GRID_ALIGN_PX, c0 - c0 % GRID_ALIGN_PX
+    if (r1 - r0) * (c1 - c0) > spec.max_keep_fraction * h * w:
+        return None
+    return r0, r1, c0, c1

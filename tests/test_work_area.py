@@ -1,0 +1,128 @@
+"""The work area: the ground plane, the crop around what stands on it, cropped captures, and the
+engine giving the same items on the crop as on the whole view."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scene_builder as sb
+
+from framework.config import WorkAreaSpec, load_config_text
+from framework.engine import Engine
+from framework.hookspecs import hookimpl
+from framework.work_area import GRID_ALIGN_PX, ground_plane, sample_stride, work_area
+
+CAM = sb.camera(480, 384, fx=600.0)  # 4.7 mm pixels at 2.8 m: 2.2 x 1.8 m of floor in view
+
+
+def load_scene() -> sb.Scene:
+    return sb.Scene(boxes=[sb.BoxTop(-0.25, 0.05, 0.30, 0.20, 0.30), sb.BoxTop(0.20, -0.10, 0.25, 0.25, 0.45)],
+                    discs=sb.pack(0.10, 0.25, 2, 3, 0.09, 0.035, 0.25))
+
+
+def raised_bbox(scene: sb.Scene, cam) -> tuple[int, int, int, int]:
+    rows, cols = np.nonzero(sb.label_image(scene, cam))
+    return int(rows.min()), int(rows.max()) + 1, int(cols.min()), int(cols.max()) + 1
+
+
+def test_crop_bounds_the_load_plus_the_margin():
+    scene = load_scene()
+    cap = sb.render(scene, CAM, seed=2)
+    spec = WorkAreaSpec(margin_m=0.1)
+    r0, r1, c0, c1 = work_area(cap, spec, seed=0)
+    b0, b1, a0, a1 = raised_bbox(scene, CAM)
+    z_top = 2.8 - 0.45
+    margin_px = 0.1 * 600.0 / z_top  # the margin at the nearest top, the most pixels
+    slack = sample_stride(cap.shape) + GRID_ALIGN_PX + 2
+    assert r0 % GRID_ALIGN_PX == 0 and c0 % GRID_ALIGN_PX == 0
+    for lo, load_lo in ((r0, b0), (c0, a0)):
+        assert load_lo - margin_px - slack <= lo <= load_lo - 0.1 * 600.0 / 2.8 + 1
+    for hi, load_hi in ((r1, b1), (c1, a1)):
+        assert load_hi + 0.1 * 600.0 / 2.8 - 1 <= hi <= load_hi + margin_px + slack
+    assert (r1 - r0) * (c1 - c0) < 0.6 * cap.shape[0] * cap.shape[1]
+
+
+def test_ground_is_the_lowest_plane_not_the_largest():
+    # a 0.2 m high layer fills most of the view; the floor shows only along two sides
+    scene = sb.Scene(boxes=[sb.BoxTop(0.15, 0.1, 2.0, 1.5, 0.2)])
+    cap = sb.render(scene, CAM, seed=3)
+    s = sample_stride(cap.shape)
+    samples = cap.points[::s, ::s][cap.valid[::s, ::s]]
+    floor_share = float(np.mean(samples[:, 2] > 2.7))
+    assert 0.02 < floor_share < 0.3
+    normal, offset = ground_plane(samples, 0.02, 0.005, seed=0)
+    height = samples @ normal + offset
+    assert np.median(height[samples[:, 2] > 2.7]) == pytest.approx(0.0, abs=0.003)
+    assert np.median(height[samples[:, 2] < 2.7]) == pytest.approx(0.2, abs=0.003)
+
+
+def test_tilted_camera_still_finds_the_floor():
+    scene = load_scene()
+    cap = sb.render(scene, CAM, seed=4)
+    t = np.radians(7.0)
+    rot = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]], np.float32)
+    tilted = type(cap)(cap.intensity, (cap.points.reshape(-1, 3) @ rot.T).reshape(cap.points.shape), cap.camera)
+    r0, r1, c0, c1 = work_area(tilted, WorkAreaSpec(), seed=0)
+    b0, b1, a0, a1 = raised_bbox(scene, CAM)
+    assert r0 <= b0 and r1 >= b1 and c0 <= a0 and c1 >= a1
+
+
+@pytest.mark.parametrize("scene", [
+    sb.Scene(boxes=[sb.BoxTop(0.0, 0.0, 3.0, 3.0, 0.3)]),  # no floor in view: no ground to crop to
+    sb.Scene(),  # nothing stands on the floor
+    sb.Scene(boxes=[sb.BoxTop(-0.9, -0.7, 0.2, 0.2, 0.3), sb.BoxTop(0.9, 0.7, 0.2, 0.2, 0.3)]),  # corners: saves little
+])
+def test_no_crop_when_it_would_be_wrong_or_useless(scene):
+    assert work_area(sb.render(scene, CAM, seed=5), WorkAreaSpec(), seed=0) is None
+
+
+def test_cropped_capture_keeps_every_pixel_ray():
+    cap = sb.render(load_scene(), CAM, seed=6)
+    crop = cap.cropped(40, 200, 64, 300)
+    assert crop.shape == (160, 236) and crop.origin == (40, 64) and crop.parent is cap and crop.view is cap
+    v, u = np.nonzero(crop.valid)
+    uv = crop.camera.project(crop.points[v, u].astype(np.float64))
+    assert np.abs(uv - np.stack([u, v], 1)).max() < 1e-3
+    again = crop.cropped(8, 16, 8, 24)
+    assert again.origin == (48, 72) and again.parent is cap
+    assert np.array_equal(again.points, cap.points[48:56, 72:88], equal_nan=True)
+    with pytest.raises(ValueError, match="outside the 236x160 image"):
+        crop.cropped(0, 200, 0, 10)
+
+
+CONFIG = """
+seed: 0
+segmenter: {plugin: watershed_edges}
+classifier: {plugin: area_circle}
+routes:
+  box: {kind: box, grouper: {plugin: single}, pose: {plugin: plane_ransac}}
+  product_top: {kind: shrink_wrap, grouper: {plugin: surface_graph}, pose: {plugin: plane_ransac}}
+  noise: drop
+  support: drop
+"""
+
+
+class StageCaptures:
+    def __init__(self) -> None:
+        self.shapes: list[tuple[tuple[int, int], tuple[int, int]]] = []
+
+    @hookimpl
+    def depal_before_stage(self, stage, plugin, capture, context, route):
+        self.shapes.append((capture.shape, capture.view.shape))
+
+
+def test_engine_on_the_crop_gives_the_whole_views_items():
+    scene = load_scene()
+    cap = sb.render(scene, CAM, seed=7)
+    seen = StageCaptures()
+    cropped = Engine(load_config_text(CONFIG)).run(cap, observers=[seen])
+    whole = Engine(load_config_text(CONFIG + "work_area: {enabled: false}\n")).run(cap)
+    assert all(shape != view for shape, view in seen.shapes) and all(view == cap.shape for _, view in seen.shapes)
+    assert len(cropped.items) == len(whole.items) == 3
+    def in_order(items):
+        return sorted(items, key=lambda i: tuple(i.center))
+
+    for a, b in zip(in_order(cropped.items), in_order(whole.items), strict=True):
+        assert a.kind == b.kind
+        assert np.abs(a.center - b.center).max() < 0.002
+        assert np.abs(np.subtract(a.size, b.size)).max() < 0.003
