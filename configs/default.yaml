@@ -128,3 +128,5 @@ image_border: {enabled: true, margin_m: 0.005}
 # it would be hidden by that face (bottle shoulders under their caps' pack): not offered
 duplicates: {enabled: true, drop_hidden: true}
 photometric: {min_bright_level: 0.35, percentile: 99.5}
+# the stages see what stands on the ground (the lowest large plane) plus 10 cm of floor, not the whole view
+work_area: {enabled: true, min_height_m: 0.03, margin_m: 0.1}

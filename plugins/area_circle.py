@@ -4,7 +4,8 @@ evidence and height above the surroundings (seed paper, section 3.2.2).
 Units and frames: metres in the camera frame (x right, y down, z forward); areas are the
 regions' metric areas (``Regions.area_m2``, from the 3D points, not pixel counts); circle radii
 are metric and converted to pixels at each region's depth (``r_px = r_m * f / z``). Circles in
-``details["circle"]`` are (u, v, r_px) in full-image pixels.
+``details["circle"]`` are (u, v, r_px) in the capture's pixels (not a region crop's; when the
+engine runs on its work area, the work area's: the recorder places them in the view).
 
 Rules, in order:
 
