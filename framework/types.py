@@ -82,6 +82,13 @@ class Capture:
         """(H, W) bool: pixels with a finite measurement."""
         return geometry.valid_mask(self.points)
 
+    def valid_at(self, rows: slice, cols: slice) -> np.ndarray:
+        """:attr:`valid` at ``[rows, cols]`` (e.g. every 4th pixel), without computing the whole
+        map when it is not known yet."""
+        if "valid" in self.__dict__:
+            return self.valid[rows, cols]
+        return geometry.valid_mask(np.ascontiguousarray(self.points[rows, cols]))
+
     @cached_property
     def filled_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The x, y, z planes (H, W) float32 of ``points`` with 0 at invalid pixels: the

@@ -42,7 +42,7 @@ GRID_ALIGN_PX = 8
 """The crop starts on a multiple of this many pixels, so a stage's strided sample of the crop
 (every 2nd, 4th or 8th pixel) falls on the same pixels as the same sample of the whole view."""
 _RANSAC_ITERATIONS = 100
-_RANSAC_POINTS = 4000
+_RANSAC_POINTS = 3000
 """The RANSAC runs on at most this many of the samples (its least-squares refits on all)."""
 _MIN_SAMPLES = 100
 """Fewer measured samples than this (or beyond the plane, to fit it again): no ground."""
@@ -84,7 +84,7 @@ def work_area(capture: Capture, spec: WorkAreaSpec, seed: int) -> tuple[int, int
     h, w = capture.shape
     s = sample_stride((h, w))
     grid = capture.points[::s, ::s]
-    ok = capture.valid[::s, ::s]
+    ok = capture.valid_at(np.s_[::s], np.s_[::s])
     samples = np.ascontiguousarray(grid[ok], dtype=np.float32)
     plane = ground_plane(samples, spec.ground_tol_m, spec.beyond_max_frac, seed)
     if plane is None:

@@ -13,7 +13,8 @@ So a cropped capture's statistics are taken over its :attr:`~framework.types.Cap
   inside the crop come from the crop's own map; outside it, from a regular subset of square
   tiles (one in ``n`` along each axis, :data:`OUTSIDE_SAMPLES`), each computed with the chain the segmenter
   uses on its own window of the view (so its samples are the whole view's), and weighted by the
-  share of the outside they stand for (:func:`curvature_sigma`). The crop's samples within reach
+  share of the outside they stand for (:func:`outside_samples`, which needs only the view, and
+  :func:`curvature_sigma`). The crop's samples within reach
   of its border (where the local windows are cut) count as outside.
 
 Every statistic is ``1.4826 x median(|x|)`` over an every-``SAMPLE_STRIDE``-th-pixel grid of the
@@ -24,7 +25,7 @@ image, as :func:`plugins.watershed_edges.robust_sigma` computes it; the crop sta
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -54,47 +55,76 @@ def step_sigma(capture: Capture, k: int, axis: int) -> float:
     the full difference image (only those rows and columns are differenced)."""
     view = capture.view
     s = SAMPLE_STRIDE
-    z, valid = view.points[..., 2], view.valid
+    z = view.points[..., 2]
     if axis == 1:
         a, b = np.s_[::s, k::s], np.s_[::s, :-k:s]
     else:
         a, b = np.s_[k::s, ::s], np.s_[:-k:s, ::s]
     za, zb = z[a], z[b]
-    pair = valid[a] & valid[b]
+    pair = view.valid_at(*a) & view.valid_at(*b)
     return _sigma(np.abs(za[pair] - zb[pair]))
 
 
-def curvature_sigma(capture: Capture, dev: np.ndarray, deviation: Callable[[Capture], np.ndarray],
-                    reach_px: int) -> float:
-    """Robust sigma of the curvature ``dev`` over the whole view of ``capture``.
+@dataclass(frozen=True)
+class OutsideSamples:
+    """Curvature samples of the view outside a crop's exact part (:func:`outside_samples`)."""
+
+    values: np.ndarray
+    """Sorted ``|curvature|`` samples of the computed tiles."""
+    weight: float
+    """How many of the view's outside samples each one stands for."""
+
+
+def inner_rect(capture: Capture, reach_px: int) -> tuple[int, int, int, int]:
+    """``(r0, r1, c0, c1)`` in view pixels of the part of a crop whose curvature equals the
+    whole view's: the crop less a band of ``reach_px`` (rounded up to the sample grid) along
+    each side that is not the view's border."""
+    vh, vw = capture.view.shape
+    (r0, c0), (h, w) = capture.origin, capture.shape
+    m = -(-(reach_px + 1) // SAMPLE_STRIDE) * SAMPLE_STRIDE
+    return (r0 + (m if r0 > 0 else 0), r0 + h - (m if r0 + h < vh else 0),
+            c0 + (m if c0 > 0 else 0), c0 + w - (m if c0 + w < vw else 0))
+
+
+def outside_samples(capture: Capture, deviation: Callable[[Capture], np.ndarray],
+                    reach_px: int) -> OutsideSamples | None:
+    """The outside's share of a crop's curvature statistic, from the view alone; None for a
+    capture that is no crop or when nothing of the view lies outside.
 
     ``deviation`` computes the curvature map of a capture (the segmenter's own chain);
-    ``reach_px`` is how far from a pixel its value depends on the points. For a capture that is
-    no crop this is the median over ``dev``'s samples; for a crop, over its samples away from its
-    cut border and, weighted, those of the outside tiles (module docstring).
+    ``reach_px`` is how far from a pixel its value depends on the points.
     """
+    if capture.parent is None:
+        return None
+    view, s = capture.parent, SAMPLE_STRIDE
+    ir0, ir1, ic0, ic1 = inner = inner_rect(capture, reach_px)
+    grid = view.valid_at(np.s_[::s], np.s_[::s])  # (the crop starts on the grid, and so does inner)
+    n_outside = int(grid.sum()) - int(grid[ir0 // s:(ir1 - 1) // s + 1, ic0 // s:(ic1 - 1) // s + 1].sum())
+    every = max(1, int(np.sqrt(max(n_outside, 0) / OUTSIDE_SAMPLES)))
+    tiles = _outside_tiles(view.shape, inner, every)
+    if n_outside <= 0 or not tiles:
+        return None
+    values = np.abs(_tile_samples(view, tiles, inner, deviation, reach_px))
+    if not values.size:
+        return None
+    return OutsideSamples(np.sort(values), n_outside / values.size)
+
+
+def curvature_sigma(capture: Capture, dev: np.ndarray, outside: OutsideSamples | None, reach_px: int) -> float:
+    """Robust sigma of the curvature ``dev`` over the whole view of ``capture``: for a capture
+    that is no crop the median over ``dev``'s samples; for a crop, over its samples in
+    :func:`inner_rect` and, weighted, the ``outside`` ones (module docstring)."""
     s = SAMPLE_STRIDE
     valid = capture.valid
     if capture.parent is None:
         return _sigma(np.abs(dev[::s, ::s][valid[::s, ::s]]))
-    view = capture.parent
-    vh, vw = view.shape
-    (r0, c0), (h, w) = capture.origin, capture.shape
-    # the exact part: the crop less a band of reach_px along each side that is not the view's border
-    m = -(-(reach_px + 1) // s) * s
-    ir0, ic0 = r0 + (m if r0 > 0 else 0), c0 + (m if c0 > 0 else 0)
-    ir1, ic1 = r0 + h - (m if r0 + h < vh else 0), c0 + w - (m if c0 + w < vw else 0)
-    inner = dev[ir0 - r0:ir1 - r0:s, ic0 - c0:ic1 - c0:s][valid[ir0 - r0:ir1 - r0:s, ic0 - c0:ic1 - c0:s]]
-    inner = np.abs(inner)
-    n_outside = int(view.valid[::s, ::s].sum()) - int(valid[ir0 - r0:ir1 - r0:s, ic0 - c0:ic1 - c0:s].sum())
-    every = max(1, int(np.sqrt(max(n_outside, 0) / OUTSIDE_SAMPLES)))
-    tiles = _outside_tiles((vh, vw), (ir0, ir1, ic0, ic1), every)
-    if n_outside <= 0 or not tiles:
+    (r0, c0) = capture.origin
+    ir0, ir1, ic0, ic1 = inner_rect(capture, reach_px)
+    part = np.s_[ir0 - r0:ir1 - r0:s, ic0 - c0:ic1 - c0:s]
+    inner = np.abs(dev[part][valid[part]])
+    if outside is None:
         return _sigma(inner)
-    outside = np.abs(_tile_samples(view, tiles, (ir0, ir1, ic0, ic1), deviation, reach_px))
-    if not outside.size:
-        return _sigma(inner)
-    return MAD_TO_SIGMA * _weighted_median(np.sort(inner), np.sort(outside), n_outside / outside.size)
+    return MAD_TO_SIGMA * _weighted_median(np.sort(inner), outside.values, outside.weight)
 
 
 def _weighted_median(a: np.ndarray, b: np.ndarray, w: float) -> float:

@@ -55,7 +55,7 @@ from framework.parallel import background, shared_map
 from framework.robust import MAD_TO_SIGMA
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
-from plugins.view_noise import curvature_sigma, step_sigma
+from plugins.view_noise import curvature_sigma, outside_samples, step_sigma
 
 _SCHARR_NORM = 32.0  # Scharr 3x3 response to a unit-slope ramp (per pixel)
 
@@ -138,7 +138,8 @@ class WatershedEdges(Stage):
     def segment(self, capture: Capture) -> Regions:
         p = self.params
         view = capture.view  # a crop's pixel footprint is the whole view's (plugins/view_noise.py)
-        fp = pixel_footprint_m(view.points, view.valid, capture.camera.fx, capture.camera.fy)
+        fp = pixel_footprint_m(view.points, None if view is not capture else capture.valid, capture.camera.fx,
+                               capture.camera.fy)
         factor = working_stride(fp, p.work_pixel_m)
         if factor == 1:
             pieces, debug = self._segment(capture, fp)
@@ -187,12 +188,14 @@ class WatershedEdges(Stage):
         def deviation(cap: Capture) -> np.ndarray:
             return surface_deviation(cap.points, cap.valid, cap.normal_planes, smooth_px, window_px, cap.filled_planes)
 
-        # a crop's noise statistics are the whole view's (plugins/view_noise.py)
+        # a crop's noise statistics are the whole view's (plugins/view_noise.py); the outside's
+        # share of the curvature noise is computed here while the helper still has image maps to do
         view_sigma = (lambda k, axis: step_sigma(capture, k, axis)) if capture.parent is not None else None
+        reach = max(window_px, smooth_px) // 2
         side = background(image_maps)
         dev = deviation(capture)
-        scale = max(p.crease_depth_m, p.crease_noise_k * curvature_sigma(capture, dev, deviation,
-                                                                         max(window_px, smooth_px) // 2))
+        sigma = curvature_sigma(capture, dev, outside_samples(capture, deviation, reach), reach)
+        scale = max(p.crease_depth_m, p.crease_noise_k * sigma)
         c = np.minimum(dev * np.float32(1.0 / scale), np.float32(1.0))
         l, step, holes = side.result()
         v = edge_value(l, c, p.alpha)
@@ -263,13 +266,13 @@ def metres_to_px(size_m: float, footprint_m: float, limit_px: float) -> float:
     return min(size_m / footprint_m, float(limit_px))
 
 
-def pixel_footprint_m(points: np.ndarray, valid: np.ndarray, fx: float, fy: float) -> float:
+def pixel_footprint_m(points: np.ndarray, valid: np.ndarray | None, fx: float, fy: float) -> float:
     """Metric size of one pixel at the capture's median valid depth.
 
     Parameters
     ----------
     points : (H, W, 3) float32 metres.
-    valid : (H, W) bool.
+    valid : (H, W) bool, or None to test only the sampled pixels.
     fx, fy : focal lengths in pixels.
 
     Returns
@@ -277,8 +280,10 @@ def pixel_footprint_m(points: np.ndarray, valid: np.ndarray, fx: float, fy: floa
     metres per pixel, ``median(z) / sqrt(fx fy)``; 1 mm per metre of focal length when nothing
     is valid.
     """
-    step = max(1, int(np.sqrt(valid.size / 40000)))
-    z = points[::step, ::step, 2][valid[::step, ::step]]
+    step = max(1, int(np.sqrt(points.shape[0] * points.shape[1] / 40000)))
+    grid = points[::step, ::step]
+    ok = valid[::step, ::step] if valid is not None else geometry.valid_mask(np.ascontiguousarray(grid))
+    z = points[::step, ::step, 2][ok]
     zm = float(np.median(z)) if z.size else 1.0
     f = float(np.sqrt(fx * fy))
     return zm / f if f > 0 else float("inf")

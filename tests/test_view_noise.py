@@ -49,7 +49,8 @@ def test_curvature_sigma_with_every_tile_is_exactly_the_whole_views(monkeypatch)
     naive = robust_sigma(dev, crop.valid)
     assert abs(naive / whole - 1) > 0.02  # the crop alone is another number
     monkeypatch.setattr(view_noise, "OUTSIDE_SAMPLES", 10**9)
-    assert view_noise.curvature_sigma(crop, dev, deviation, 4) == pytest.approx(whole, rel=2e-3)
+    outside = view_noise.outside_samples(crop, deviation, 4)
+    assert view_noise.curvature_sigma(crop, dev, outside, 4) == pytest.approx(whole, rel=2e-3)
 
 
 def test_curvature_sigma_from_a_sample_of_tiles_is_close(monkeypatch):
@@ -59,8 +60,9 @@ def test_curvature_sigma_from_a_sample_of_tiles_is_close(monkeypatch):
     tiles = []
     monkeypatch.setattr(view_noise, "_outside_tiles", lambda *a, _f=view_noise._outside_tiles: tiles.append(_f(*a))
                         or tiles[-1])
-    estimate = view_noise.curvature_sigma(crop, deviation(crop), deviation, 4)
+    estimate = view_noise.curvature_sigma(crop, deviation(crop), view_noise.outside_samples(crop, deviation, 4), 4)
     every_tile = view_noise._outside_tiles(cap.shape, (256 + 8, 768 - 8, 320 + 8, 960 - 8), 1)
     assert 0 < len(tiles[0]) < len(every_tile) / 4  # a sample of the outside was computed
     assert estimate == pytest.approx(whole, rel=0.03)
-    assert view_noise.curvature_sigma(cap, deviation(cap), deviation, 4) == whole
+    assert view_noise.outside_samples(cap, deviation, 4) is None
+    assert view_noise.curvature_sigma(cap, deviation(cap), None, 4) == whole
