@@ -111,9 +111,9 @@ class Engine:
         self.pm.hook.depal_run_start(capture=capture, context=ctx)
         view = capture  # the whole view: the border and hidden-item checks are about it
         if cfg.work_area.enabled:
-            crop = work_area(capture, cfg.work_area, cfg.seed)
-            if crop is not None:
-                capture = capture.cropped(*crop)
+            area = work_area(capture, cfg.work_area, cfg.seed)
+            if area is not None:
+                capture = capture.cropped(*area.crop, outside_ground=(area.ground_normal, area.outside_ground_m2))
 
         regions, ms = self._call("segment", g.segmenter, ctx, capture, None, g.segmenter.segment, capture)
         if not isinstance(regions, Regions) or regions.labels.shape != capture.shape:

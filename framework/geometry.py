@@ -195,7 +195,8 @@ def tilt_factor(normal: np.ndarray, centroid: np.ndarray, min_cos: float = 0.25)
     return 1.0 / cos
 
 
-def scene_up(normals: np.ndarray, areas_m2: np.ndarray, max_tilt_deg: float) -> np.ndarray:
+def scene_up(normals: np.ndarray, areas_m2: np.ndarray, max_tilt_deg: float,
+             outside: tuple[np.ndarray, float] | None = None) -> np.ndarray:
     """(3,) unit "up" (towards the camera, normal to the floor): the area-weighted mean normal
     of the surfaces within ``max_tilt_deg`` of the view axis, or -z when there are none.
 
@@ -204,7 +205,13 @@ def scene_up(normals: np.ndarray, areas_m2: np.ndarray, max_tilt_deg: float) -> 
     normals : (N, 3) unit surface normals towards the camera (NaN allowed: not counted).
     areas_m2 : (N,) surface areas, square metres (the weights).
     max_tilt_deg : a surface more tilted than this against -z does not vote.
+    outside : (normal, area) of a surface outside the regions that votes too: the floor of the
+        whole view beyond a work-area crop (``Capture.outside_ground``).
     """
+    if outside is not None:
+        normals = np.concatenate([np.asarray(normals, dtype=np.float64).reshape(-1, 3),
+                                  np.asarray(outside[0], dtype=np.float64).reshape(1, 3)])
+        areas_m2 = np.concatenate([np.asarray(areas_m2, dtype=np.float64).reshape(-1), [float(outside[1])]])
     if not len(normals):
         return np.array([0.0, 0.0, -1.0])
     nrm = np.nan_to_num(np.asarray(normals, dtype=np.float64).reshape(-1, 3))

@@ -76,6 +76,10 @@ class Capture:
     parent: Capture | None = None
     """The whole view this capture was cropped from (None when it is the whole view): image-wide
     statistics, such as the sensor's noise, are of the view, not of the crop."""
+    outside_ground: tuple[np.ndarray, float] | None = None
+    """(unit normal towards the camera, metric area m^2) of the floor of the whole view outside
+    this crop, which view-wide statistics such as the scene's up direction count; None for a
+    capture that is the whole view."""
 
     @cached_property
     def valid(self) -> np.ndarray:
@@ -121,7 +125,8 @@ class Capture:
         """The whole view: :attr:`parent`, or this capture when it is not a crop."""
         return self.parent if self.parent is not None else self
 
-    def cropped(self, row0: int, row1: int, col0: int, col1: int) -> Capture:
+    def cropped(self, row0: int, row1: int, col0: int, col1: int,
+                outside_ground: tuple[np.ndarray, float] | None = None) -> Capture:
         """The rows ``row0:row1`` and columns ``col0:col1`` as a capture of their own: the
         principal point moves with the crop, so every pixel keeps its ray and 3D point, and
         ``origin`` and ``parent`` say where it lies in which view."""
@@ -133,7 +138,7 @@ class Capture:
         return Capture(np.ascontiguousarray(self.intensity[row0:row1, col0:col1]),
                        np.ascontiguousarray(self.points[row0:row1, col0:col1]), cam, name=self.name,
                        source=self.source, origin=(self.origin[0] + row0, self.origin[1] + col0),
-                       parent=self.view)
+                       parent=self.view, outside_ground=outside_ground)
 
 
 @dataclass(frozen=True, eq=False)

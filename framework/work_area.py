@@ -20,16 +20,22 @@ grid drops isolated ones (noise, stray returns), and the crop is their bounding 
 is made when no ground is found, nothing stands on it, or the crop would keep more than
 ``max_keep_fraction`` of the image.
 
+The floor the crop leaves out still counts where the stages take a statistic of the whole view:
+the cropped capture carries its area and normal (``Capture.outside_ground``), which the scene's
+"up" direction (``framework.geometry.scene_up``) weighs as the whole view's floor region would.
+
 Frames: camera (metres); the crop is ``(row0, row1, col0, col1)``, half-open, in image pixels.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
+from framework.geometry import tilt_factor
 from framework.plane_fit import fit_plane
 
 if TYPE_CHECKING:
@@ -78,9 +84,22 @@ def ground_plane(samples: np.ndarray, tol_m: float, beyond_max_frac: float, seed
     return plane
 
 
-def work_area(capture: Capture, spec: WorkAreaSpec, seed: int) -> tuple[int, int, int, int] | None:
-    """``(row0, row1, col0, col1)`` of the part of ``capture`` to run the stages on, or None
-    for the whole image (see the module docstring)."""
+@dataclass(frozen=True)
+class WorkArea:
+    """Where the stages run, and the ground the crop leaves out."""
+
+    crop: tuple[int, int, int, int]
+    """``(row0, row1, col0, col1)``, half-open, in image pixels."""
+    ground_normal: np.ndarray
+    """(3,) unit normal of the ground plane, towards the camera."""
+    outside_ground_m2: float
+    """Metric area of the measured floor outside the crop (strided sample, tilt-corrected):
+    what the whole view's segmentation would have added to its floor region."""
+
+
+def work_area(capture: Capture, spec: WorkAreaSpec, seed: int) -> WorkArea | None:
+    """The part of ``capture`` to run the stages on, or None for the whole image (see the
+    module docstring)."""
     h, w = capture.shape
     s = sample_stride((h, w))
     grid = capture.points[::s, ::s]
@@ -99,11 +118,20 @@ def work_area(capture: Capture, spec: WorkAreaSpec, seed: int) -> tuple[int, int
         return None
     cols = np.flatnonzero(raised.any(axis=0))
     z = float(np.median(grid[..., 2][raised.astype(bool)]))
-    f = float(np.sqrt(capture.camera.fx * capture.camera.fy))
+    cam = capture.camera
+    f = float(np.sqrt(cam.fx * cam.fy))
     m = int(np.ceil(spec.margin_m * f / z)) + s if z > 0 else max(h, w)
     r0, r1 = max(0, int(rows[0]) * s - m), min(h, int(rows[-1]) * s + 1 + m)
     c0, c1 = max(0, int(cols[0]) * s - m), min(w, int(cols[-1]) * s + 1 + m)
     r0, c0 = r0 - r0 % GRID_ALIGN_PX, c0 - c0 % GRID_ALIGN_PX
     if (r1 - r0) * (c1 - c0) > spec.max_keep_fraction * h * w:
         return None
-    return r0, r1, c0, c1
+    # the floor outside: the sampled measured pixels beyond the crop, each standing for s x s pixels
+    rr, cc = np.arange(0, h, s)[:, None], np.arange(0, w, s)[None, :]
+    out = ok & ~((rr >= r0) & (rr < r1) & (cc >= c0) & (cc < c1))
+    outside_m2 = 0.0
+    if out.any():
+        pts = grid[out].astype(np.float64)
+        projected = float(np.sum(pts[:, 2] ** 2)) * s * s / (cam.fx * cam.fy)
+        outside_m2 = projected * float(tilt_factor(normal[None, :], pts.mean(axis=0)[None, :])[0])
+    return WorkArea((r0, r1, c0, c1), np.asarray(normal, dtype=np.float64), outside_m2)

@@ -387,8 +387,8 @@ class AreaCircle(Stage):
         circles = np.full((n, 3), np.nan)
         higher, lower = border_height_fractions(capture, regions, p.support_ring_m, p.support_step_m,
                                                 p.support_min_ring_px, p.support_noise_k)
-        support = support_mask(regions, higher, lower, p, capture.points)
-        up = up_direction(regions, p.support_max_tilt_deg)
+        support = support_mask(regions, higher, lower, p, capture.points, capture.outside_ground)
+        up = up_direction(regions, p.support_max_tilt_deg, capture.outside_ground)
         cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
         level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
         if p.product_slope_noise_k > 0 and n:
@@ -954,9 +954,11 @@ def noise_level(capture: Capture, regions: Regions, select: np.ndarray, faces: n
     return out
 
 
-def up_direction(regions: Regions, max_tilt_deg: float) -> np.ndarray:
-    """(3,) unit "up" of the scene (:func:`framework.geometry.scene_up`) from the regions."""
-    return scene_up(regions.normal, regions.area_m2, max_tilt_deg)
+def up_direction(regions: Regions, max_tilt_deg: float,
+                 outside: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+    """(3,) unit "up" of the scene (:func:`framework.geometry.scene_up`) from the regions (and the
+    floor outside a work-area crop, ``Capture.outside_ground``)."""
+    return scene_up(regions.normal, regions.area_m2, max_tilt_deg, outside)
 
 
 def ground_height(heights: np.ndarray, area: np.ndarray, horizontal: np.ndarray, lower: np.ndarray,
@@ -1002,7 +1004,7 @@ def lowest_dense_level(heights: np.ndarray, tol_m: float, min_frac: float) -> fl
 
 
 def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: AreaCircle.Params,
-                 points: np.ndarray | None = None) -> np.ndarray:
+                 points: np.ndarray | None = None, outside: tuple[np.ndarray, float] | None = None) -> np.ndarray:
     """Which regions are support (see the module docstring): everything within
     ``support_level_span_m`` of the ground (floor, pallet deck and blocks, stray returns on
     them) when the ground is seen; regions overlooked along most of their border in any case.
@@ -1013,6 +1015,7 @@ def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: Are
     higher, lower : (N,) fractions of each region's outer ring higher / lower than it (NaN = undecided).
     points : optional (H, W, 3) point cloud; a strided sample of it checks that nothing much is
         below the ground (:func:`ground_height`).
+    outside : the floor outside a work-area crop, which votes for the scene's up.
 
     Returns
     -------
@@ -1021,7 +1024,7 @@ def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: Are
     by_border = np.nan_to_num(higher, nan=0.0) > p.support_higher_frac
     if not len(regions):
         return by_border
-    up = up_direction(regions, p.support_max_tilt_deg)
+    up = up_direction(regions, p.support_max_tilt_deg, outside)
     heights = regions.centroid @ up
     horizontal = np.nan_to_num(regions.normal @ up) >= np.cos(np.radians(p.support_max_tilt_deg))
     point_heights = None

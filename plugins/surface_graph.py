@@ -491,8 +491,8 @@ class SurfaceGraphGrouper(Stage):
         centres = regions.centroid[pos].astype(np.float64).reshape(-1, 3)
         normals = regions.normal[pos].astype(np.float64).reshape(-1, 3)
         if p.layer_normal == "scene_up":
-            normals = np.broadcast_to(scene_up(regions.normal, regions.area_m2, p.up_max_tilt_deg),
-                                      normals.shape).copy()
+            up = scene_up(regions.normal, regions.area_m2, p.up_max_tilt_deg, capture.outside_ground)
+            normals = np.broadcast_to(up, normals.shape).copy()
         # footprint from the pixel count (region normals of small tops are unreliable at their
         # rims, which inflates regions.area_m2); the layer's tilt is applied in _make_group
         cam = capture.camera

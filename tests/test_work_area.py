@@ -9,6 +9,7 @@ import scene_builder as sb
 
 from framework.config import WorkAreaSpec, load_config_text
 from framework.engine import Engine
+from framework.geometry import scene_up
 from framework.hookspecs import hookimpl
 from framework.work_area import GRID_ALIGN_PX, ground_plane, sample_stride, work_area
 
@@ -29,7 +30,8 @@ def test_crop_bounds_the_load_plus_the_margin():
     scene = load_scene()
     cap = sb.render(scene, CAM, seed=2)
     spec = WorkAreaSpec(margin_m=0.1)
-    r0, r1, c0, c1 = work_area(cap, spec, seed=0)
+    area = work_area(cap, spec, seed=0)
+    r0, r1, c0, c1 = area.crop
     b0, b1, a0, a1 = raised_bbox(scene, CAM)
     z_top = 2.8 - 0.45
     margin_px = 0.1 * 600.0 / z_top  # the margin at the nearest top, the most pixels
@@ -40,6 +42,10 @@ def test_crop_bounds_the_load_plus_the_margin():
     for hi, load_hi in ((r1, b1), (c1, a1)):
         assert load_hi + 0.1 * 600.0 / 2.8 - 1 <= hi <= load_hi + margin_px + slack
     assert (r1 - r0) * (c1 - c0) < 0.6 * cap.shape[0] * cap.shape[1]
+    # the floor left out: every pixel outside the crop sees floor 2.8 m away, facing the camera
+    outside_px = cap.shape[0] * cap.shape[1] - (r1 - r0) * (c1 - c0)
+    assert area.outside_ground_m2 == pytest.approx(outside_px * (2.8 / 600.0) ** 2, rel=0.03)
+    assert area.ground_normal == pytest.approx([0.0, 0.0, -1.0], abs=0.01)
 
 
 def test_ground_is_the_lowest_plane_not_the_largest():
@@ -62,7 +68,7 @@ def test_tilted_camera_still_finds_the_floor():
     t = np.radians(7.0)
     rot = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]], np.float32)
     tilted = type(cap)(cap.intensity, (cap.points.reshape(-1, 3) @ rot.T).reshape(cap.points.shape), cap.camera)
-    r0, r1, c0, c1 = work_area(tilted, WorkAreaSpec(), seed=0)
+    r0, r1, c0, c1 = work_area(tilted, WorkAreaSpec(), seed=0).crop
     b0, b1, a0, a1 = raised_bbox(scene, CAM)
     assert r0 <= b0 and r1 >= b1 and c0 <= a0 and c1 >= a1
 
@@ -74,6 +80,20 @@ def test_tilted_camera_still_finds_the_floor():
 ])
 def test_no_crop_when_it_would_be_wrong_or_useless(scene):
     assert work_area(sb.render(scene, CAM, seed=5), WorkAreaSpec(), seed=0) is None
+
+
+def test_floor_outside_the_crop_still_votes_for_up():
+    # a load of tilted faces (lying drums' mantles seen from one side) would tilt "up" if only
+    # the floor inside the crop voted against them
+    tilted = np.array([[0.0, np.sin(np.radians(8.0)), -np.cos(np.radians(8.0))]])
+    floor = np.array([[0.0, 0.0, -1.0]])
+    normals, areas = np.concatenate([tilted, floor]), np.array([0.5, 0.5])
+    inside_only = scene_up(normals, areas, 15.0)
+    whole = scene_up(normals, np.array([0.5, 0.5 + 2.0]), 15.0)
+    with_outside = scene_up(normals, areas, 15.0, outside=(floor[0], 2.0))
+    assert np.degrees(np.arccos(-inside_only[2])) > 3.5
+    assert with_outside == pytest.approx(whole, abs=1e-12)
+    assert scene_up(normals, areas, 15.0, outside=(np.array([0.0, 0.7, -0.7]), 9.0)) == pytest.approx(inside_only)
 
 
 def test_cropped_capture_keeps_every_pixel_ray():
@@ -109,6 +129,7 @@ class StageCaptures:
     @hookimpl
     def depal_before_stage(self, stage, plugin, capture, context, route):
         self.shapes.append((capture.shape, capture.view.shape))
+        self.outside = capture.outside_ground
 
 
 def test_engine_on_the_crop_gives_the_whole_views_items():
@@ -118,6 +139,7 @@ def test_engine_on_the_crop_gives_the_whole_views_items():
     cropped = Engine(load_config_text(CONFIG)).run(cap, observers=[seen])
     whole = Engine(load_config_text(CONFIG + "work_area: {enabled: false}\n")).run(cap)
     assert all(shape != view for shape, view in seen.shapes) and all(view == cap.shape for _, view in seen.shapes)
+    assert seen.outside[1] > 1.0 and seen.outside[0] == pytest.approx([0.0, 0.0, -1.0], abs=0.01)
     assert len(cropped.items) == len(whole.items) == 3
     def in_order(items):
         return sorted(items, key=lambda i: tuple(i.center))
