@@ -148,3 +148,29 @@ def test_engine_on_the_crop_gives_the_whole_views_items():
         assert a.kind == b.kind
         assert np.abs(a.center - b.center).max() < 0.002
         assert np.abs(np.subtract(a.size, b.size)).max() < 0.003
+
+
+def test_recording_places_stage_images_in_the_whole_view(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from framework.config import load_config
+    from framework.recording import RerunRecorder
+
+    cap = sb.render(load_scene(), CAM, seed=8)
+    cfg = load_config("configs/default.yaml")
+    seen = StageCaptures()
+    with RerunRecorder(tmp_path / "wa.rrd", cfg.config.recording) as rec:
+        Engine(cfg).run(cap, observers=[rec, seen])
+    (h, w), _ = seen.shapes[0]
+    assert (h, w) != cap.shape  # the stages ran on a crop
+    formats, boxes = {}, None
+    for chunk in RrdReader(tmp_path / "wa.rrd").stream():
+        batch = chunk.to_record_batch()
+        if "SegmentationImage:format" in batch.schema.names:
+            formats[chunk.entity_path] = batch.column("SegmentationImage:format").to_pylist()[0][0]
+        if chunk.entity_path == "/segment/work_area" and "Boxes2D:half_sizes" in batch.schema.names:
+            boxes = batch.column("Boxes2D:half_sizes").to_pylist()[0][0]
+    assert {"/segment/regions", "/classify/classes"} <= set(formats)
+    for fmt in formats.values():  # every stage image in the view's pixels
+        assert (fmt["height"], fmt["width"]) == cap.shape
+    assert boxes == pytest.approx([w / 2, h / 2])
