@@ -9,8 +9,9 @@ from item tops).
 
 The ground is the lowest large plane in view: a seeded RANSAC plane on an evenly strided
 sample of the measured points, fitted again among the points beyond it while more than
-``beyond_max_frac`` of the sample lies ``3 x ground_tol_m`` farther from the camera (the first
-plane found may be a layer of the load). The classifier's own ground rule is the same (the
+``beyond_max_frac`` of the sample lies beyond it (the first plane found may be a layer of the
+load); when something lies beyond but too little to fit a plane, there is no ground and no crop
+(:func:`ground_plane`). The classifier's own ground rule is the same (the
 ground has almost nothing below it), so what the crop leaves out is what the classifier would
 call ground: floor at its level with nothing raised on it.
 
@@ -37,6 +38,7 @@ import numpy as np
 
 from framework.geometry import tilt_factor
 from framework.plane_fit import fit_plane
+from framework.robust import MAD_TO_SIGMA
 
 if TYPE_CHECKING:
     from framework.config import WorkAreaSpec
@@ -63,25 +65,35 @@ def ground_plane(samples: np.ndarray, tol_m: float, beyond_max_frac: float, seed
                  max_descents: int = 4) -> tuple[np.ndarray, float] | None:
     """The lowest large plane among ``samples`` ((N, 3) float32 finite camera-frame points).
 
+    A plane is the ground when at most ``beyond_max_frac`` of the samples lie beyond it, farther
+    from the camera by ``3 x tol_m`` or 5 robust sigmas of its own inliers' scatter, whichever is
+    more (a noisy sensor's floor scatters past 3 x tol_m). With more beyond it, the plane of the
+    points beyond is fitted next; with more beyond it than stray returns but too few to fit a
+    plane (a few gaps between the cartons of a layer that fills the view), there is no ground:
+    the layer must not pass for the floor, or the items level with it would be cropped away.
+
     Returns ``(normal, offset)`` with ``normal . p + offset`` the height above the plane
-    (the normal points towards the camera), or None when no plane is found.
+    (the normal points towards the camera), or None.
     """
     if len(samples) < _MIN_SAMPLES:
         return None
     candidates = samples
-    plane = None
     for _ in range(max_descents + 1):
         fit = fit_plane(candidates, tol_m, _RANSAC_ITERATIONS, _RANSAC_POINTS, len(candidates), seed)
         if fit is None:
-            return plane
-        normal, offset = fit[0], float(fit[1])
-        plane = (normal, offset)
-        beyond = samples @ normal.astype(np.float32) + np.float32(offset) < -3.0 * tol_m
+            return None
+        normal, offset, inliers = fit[0], float(fit[1]), fit[2]
+        n32 = normal.astype(np.float32)
+        own = candidates[inliers] @ n32 + np.float32(offset)
+        sigma = MAD_TO_SIGMA * float(np.median(np.abs(own - np.median(own)))) if own.size else 0.0
+        beyond = samples @ n32 + np.float32(offset) < -max(3.0 * tol_m, 5.0 * sigma)
         n_beyond = int(beyond.sum())
-        if n_beyond <= max(beyond_max_frac * len(samples), _MIN_SAMPLES):
-            return plane
+        if n_beyond <= beyond_max_frac * len(samples):
+            return normal, offset
+        if n_beyond < _MIN_SAMPLES:
+            return None
         candidates = samples[beyond]
-    return plane
+    return None
 
 
 @dataclass(frozen=True)

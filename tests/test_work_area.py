@@ -174,3 +174,21 @@ def test_recording_places_stage_images_in_the_whole_view(tmp_path):
     for fmt in formats.values():  # every stage image in the view's pixels
         assert (fmt["height"], fmt["width"]) == cap.shape
     assert boxes == pytest.approx([w / 2, h / 2])
+
+
+def test_a_layer_seen_through_a_gap_is_no_ground():
+    # a close camera: a layer fills the view (four cartons in a pinwheel, 0.8 m high), one carton
+    # stands on it, and the floor shows only through the 5 cm gap where their corners meet.
+    # Taking the layer for the ground would crop the layer's cartons away: there must be no crop.
+    layer = [sb.BoxTop(-0.6375, -0.5125, 1.325, 0.975, 0.8), sb.BoxTop(0.6625, -0.4875, 1.275, 1.025, 0.8),
+             sb.BoxTop(0.6375, 0.5125, 1.325, 0.975, 0.8), sb.BoxTop(-0.6625, 0.4875, 1.275, 1.025, 0.8)]
+    scene = sb.Scene(boxes=layer + [sb.BoxTop(-0.6, -0.5, 0.3, 0.2, 1.1)])
+    cap = sb.render(scene, CAM, seed=9)
+    s = sample_stride(cap.shape)
+    deep = int((cap.points[::s, ::s][cap.valid[::s, ::s]][:, 2] > 2.7).sum())
+    assert 10 < deep < 100  # more than stray returns, too few to fit a floor
+    assert work_area(cap, WorkAreaSpec(), seed=0) is None
+    # with the floor in view around the same layer, the floor is the ground and the layer is kept
+    wide = sb.camera(640, 512, fx=400.0)
+    area = work_area(sb.render(scene, wide, seed=9), WorkAreaSpec(), seed=0)
+    assert area is None or (area.crop[1] - area.crop[0]) * (area.crop[3] - area.crop[2]) > 0.5 * 640 * 512
