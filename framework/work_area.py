@@ -62,15 +62,18 @@ def sample_stride(shape: tuple[int, int]) -> int:
 
 
 def ground_plane(samples: np.ndarray, tol_m: float, beyond_max_frac: float, seed: int,
-                 max_descents: int = 4) -> tuple[np.ndarray, float] | None:
+                 max_descents: int = 4, grid: np.ndarray | None = None) -> tuple[np.ndarray, float] | None:
     """The lowest large plane among ``samples`` ((N, 3) float32 finite camera-frame points).
 
     A plane is the ground when at most ``beyond_max_frac`` of the samples lie beyond it, farther
     from the camera by ``3 x tol_m`` or 5 robust sigmas of its own inliers' scatter, whichever is
-    more (a noisy sensor's floor scatters past 3 x tol_m). With more beyond it, the plane of the
-    points beyond is fitted next; with more beyond it than stray returns but too few to fit a
-    plane (a few gaps between the cartons of a layer that fills the view), there is no ground:
-    the layer must not pass for the floor, or the items level with it would be cropped away.
+    more (a noisy sensor's floor scatters past 3 x tol_m). With ``grid`` (the (h, w) bool sample
+    grid that ``samples`` were taken from, row by row) only samples beyond it with a neighbour on
+    the grid that is beyond it too count: a gap shows a patch, a noisy floor's tail single
+    samples. With more beyond it, the plane of the points beyond is fitted next; with more beyond
+    it than stray returns but too few to fit a plane (a gap or two between the cartons of a layer
+    that fills the view), there is no ground: the layer must not pass for the floor, or the
+    items level with it would be cropped away.
 
     Returns ``(normal, offset)`` with ``normal . p + offset`` the height above the plane
     (the normal points towards the camera), or None.
@@ -88,12 +91,23 @@ def ground_plane(samples: np.ndarray, tol_m: float, beyond_max_frac: float, seed
         sigma = MAD_TO_SIGMA * float(np.median(np.abs(own - np.median(own)))) if own.size else 0.0
         beyond = samples @ n32 + np.float32(offset) < -max(3.0 * tol_m, 5.0 * sigma)
         n_beyond = int(beyond.sum())
-        if n_beyond <= beyond_max_frac * len(samples):
+        if _patched(beyond, grid) <= beyond_max_frac * len(samples):
             return normal, offset
         if n_beyond < _MIN_SAMPLES:
             return None
         candidates = samples[beyond]
     return None
+
+
+def _patched(beyond: np.ndarray, grid: np.ndarray | None) -> int:
+    """How many of the ``beyond`` samples have a beyond 8-neighbour on the sample ``grid`` (all
+    of them without a grid)."""
+    if grid is None:
+        return int(beyond.sum())
+    img = np.zeros(grid.shape, np.uint8)
+    img[grid] = beyond
+    neighbours = cv2.boxFilter(img, cv2.CV_16U, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    return int(np.count_nonzero(img.astype(bool) & (neighbours >= 2)))
 
 
 @dataclass(frozen=True)
@@ -117,7 +131,7 @@ def work_area(capture: Capture, spec: WorkAreaSpec, seed: int) -> WorkArea | Non
     grid = capture.points[::s, ::s]
     ok = capture.valid_at(np.s_[::s], np.s_[::s])
     samples = np.ascontiguousarray(grid[ok], dtype=np.float32)
-    plane = ground_plane(samples, spec.ground_tol_m, spec.beyond_max_frac, seed)
+    plane = ground_plane(samples, spec.ground_tol_m, spec.beyond_max_frac, seed, grid=ok)
     if plane is None:
         return None
     normal, offset = plane

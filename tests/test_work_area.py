@@ -192,3 +192,18 @@ def test_a_layer_seen_through_a_gap_is_no_ground():
     wide = sb.camera(640, 512, fx=400.0)
     area = work_area(sb.render(scene, wide, seed=9), WorkAreaSpec(), seed=0)
     assert area is None or (area.crop[1] - area.crop[0]) * (area.crop[3] - area.crop[2]) > 0.5 * 640 * 512
+
+
+def test_isolated_returns_beyond_the_floor_do_not_stop_the_crop():
+    # a noisy sensor's floor has a tail of single samples far beyond it (here 0.2% of the view,
+    # 40 cm beyond); unlike a gap they are not neighbours on the sample grid
+    cap = sb.render(load_scene(), CAM, seed=10)
+    pts = cap.points.copy()
+    s = sample_stride(cap.shape)
+    rng = np.random.default_rng(3)
+    rows = rng.choice(np.arange(0, cap.shape[0], 3 * s), 40) + s * rng.integers(0, 3, 40)
+    cols = rng.choice(np.arange(0, cap.shape[1], 3 * s), 40) + s * rng.integers(0, 3, 40)
+    pts[rows, cols] *= np.float32(3.2 / 2.8)
+    noisy = type(cap)(cap.intensity, pts, cap.camera)
+    assert work_area(noisy, WorkAreaSpec(), seed=0) is not None
+    assert work_area(noisy, WorkAreaSpec(), seed=0).crop == work_area(cap, WorkAreaSpec(), seed=0).crop
