@@ -151,9 +151,10 @@ class WorkAreaSpec(_Strict):
     ground_tol_m: float = Field(default=0.02, gt=0.0, le=0.5)
     """Inlier distance of the ground plane's RANSAC fit."""
     beyond_max_frac: float = Field(default=0.0005, ge=0.0, le=0.5)
-    """The ground has at most this fraction of the measured points beyond it (stray returns);
-    with more, the plane beyond is tried, or, when too few lie there to fit one, no crop is
-    made: the lowest plane, never a layer of the load."""
+    """The ground has at most this fraction of the measured points beyond it in patches (a
+    sampled point with a sampled neighbour beyond too; single stray returns do not count); with
+    more, the plane beyond is tried, or, when too few lie there to fit one, no crop is made: the
+    lowest plane, never a layer of the load."""
     max_keep_fraction: float = Field(default=0.85, gt=0.0, le=1.0)
     """A crop keeping more than this fraction of the image is not made (it would save little)."""
 
