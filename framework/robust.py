@@ -1,5 +1,5 @@
-"""Robust statistics shared by the stages: medians of many groups at once, and the factor from a
-median absolute deviation to a standard deviation."""
+"""Robust statistics shared by the stages: medians of many groups at once, the factor from a
+median absolute deviation to a standard deviation, and the image-wide noise sigma."""
 
 from __future__ import annotations
 
@@ -7,6 +7,23 @@ import numpy as np
 
 MAD_TO_SIGMA = 1.4826
 """Median absolute deviation to standard deviation, for normal noise."""
+NOISE_SAMPLE_STRIDE = 4
+"""Every this-many-th pixel along both image axes is a sample of an image-wide noise sigma."""
+
+
+def sigma_about_zero(samples: np.ndarray) -> float:
+    """Robust standard deviation of ``samples`` about 0: ``1.4826 x median(|samples|)``, 0 for none."""
+    return MAD_TO_SIGMA * float(np.median(np.abs(samples))) if samples.size else 0.0
+
+
+def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = NOISE_SAMPLE_STRIDE) -> float:
+    """:func:`sigma_about_zero` of ``values[mask]`` on a strided subsample.
+
+    Parameters
+    ----------
+    values, mask : (H, W) arrays.
+    """
+    return sigma_about_zero(values[::stride, ::stride][mask[::stride, ::stride]])
 
 
 def segment_medians(values: np.ndarray, seg: np.ndarray, counts: np.ndarray) -> np.ndarray:

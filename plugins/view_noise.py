@@ -18,7 +18,7 @@ So a cropped capture's statistics are taken over its :attr:`~framework.types.Cap
   of its border (where the local windows are cut) count as outside.
 
 Every statistic is ``1.4826 x median(|x|)`` over an every-``SAMPLE_STRIDE``-th-pixel grid of the
-image, as :func:`plugins.watershed_edges.robust_sigma` computes it; the crop starts on that grid
+image, as :func:`framework.robust.robust_sigma` computes it; the crop starts on that grid
 (``framework.work_area.GRID_ALIGN_PX``).
 """
 
@@ -29,10 +29,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from framework.robust import MAD_TO_SIGMA
+from framework.robust import MAD_TO_SIGMA, NOISE_SAMPLE_STRIDE, robust_sigma, sigma_about_zero
 from framework.types import Capture
 
-SAMPLE_STRIDE = 4
+SAMPLE_STRIDE = NOISE_SAMPLE_STRIDE
 """Every this-many-th pixel along both axes is a sample of a noise statistic."""
 TILE_PX = 64
 """Side of a tile of the view outside the crop whose curvature samples are computed."""
@@ -45,13 +45,9 @@ NORMAL_REACH_PX = 3
 """Pixels the normals at a pixel depend on beyond it (5 x 5 box, then a 3 x 3 Sobel)."""
 
 
-def _sigma(samples: np.ndarray) -> float:
-    return MAD_TO_SIGMA * float(np.median(samples)) if samples.size else 0.0
-
-
 def step_sigma(capture: Capture, k: int, axis: int) -> float:
     """Robust sigma of the depth differences ``k`` pixels apart along ``axis`` (1 = along rows)
-    between valid pixels of the whole view, on the samples :func:`robust_sigma` would take of
+    between valid pixels of the whole view, on the samples :func:`framework.robust.robust_sigma` takes of
     the full difference image (only those rows and columns are differenced)."""
     view = capture.view
     s = SAMPLE_STRIDE
@@ -62,7 +58,7 @@ def step_sigma(capture: Capture, k: int, axis: int) -> float:
         a, b = np.s_[k::s, ::s], np.s_[:-k:s, ::s]
     za, zb = z[a], z[b]
     pair = view.valid_at(*a) & view.valid_at(*b)
-    return _sigma(np.abs(za[pair] - zb[pair]))
+    return sigma_about_zero(za[pair] - zb[pair])
 
 
 @dataclass(frozen=True)
@@ -117,13 +113,13 @@ def curvature_sigma(capture: Capture, dev: np.ndarray, outside: OutsideSamples |
     s = SAMPLE_STRIDE
     valid = capture.valid
     if capture.parent is None:
-        return _sigma(np.abs(dev[::s, ::s][valid[::s, ::s]]))
+        return robust_sigma(dev, valid, s)
     (r0, c0) = capture.origin
     ir0, ir1, ic0, ic1 = inner_rect(capture, reach_px)
     part = np.s_[ir0 - r0:ir1 - r0:s, ic0 - c0:ic1 - c0:s]
     inner = np.abs(dev[part][valid[part]])
     if outside is None:
-        return _sigma(inner)
+        return sigma_about_zero(inner)
     return MAD_TO_SIGMA * _weighted_median(np.sort(inner), outside.values, outside.weight)
 
 

@@ -52,7 +52,7 @@ from pydantic import Field
 from framework import geometry
 from framework.hookspecs import hookimpl
 from framework.parallel import background, shared_map
-from framework.robust import MAD_TO_SIGMA
+from framework.robust import robust_sigma
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
 from plugins.view_noise import curvature_sigma, outside_samples, step_sigma
@@ -283,7 +283,7 @@ def pixel_footprint_m(points: np.ndarray, valid: np.ndarray | None, fx: float, f
     step = max(1, int(np.sqrt(points.shape[0] * points.shape[1] / 40000)))
     grid = points[::step, ::step]
     ok = valid[::step, ::step] if valid is not None else geometry.valid_mask(np.ascontiguousarray(grid))
-    z = points[::step, ::step, 2][ok]
+    z = grid[..., 2][ok]
     zm = float(np.median(z)) if z.size else 1.0
     f = float(np.sqrt(fx * fy))
     return zm / f if f > 0 else float("inf")
@@ -381,17 +381,6 @@ def surface_deviation(points: np.ndarray, valid: np.ndarray,
     np.abs(dev, out=dev)
     dev[~(valid & np.isfinite(dev))] = 0.0
     return dev
-
-
-def robust_sigma(values: np.ndarray, mask: np.ndarray, stride: int = 4) -> float:
-    """Robust standard deviation (1.4826 MAD about 0) of ``values[mask]`` on a strided subsample.
-
-    Parameters
-    ----------
-    values, mask : (H, W) arrays.
-    """
-    sample = np.abs(values[::stride, ::stride][mask[::stride, ::stride]])
-    return MAD_TO_SIGMA * float(np.median(sample)) if sample.size else 0.0
 
 
 def depth_steps(z: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
