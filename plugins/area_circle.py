@@ -388,6 +388,10 @@ class AreaCircle(Stage):
         higher, lower = border_height_fractions(capture, regions, p.support_ring_m, p.support_step_m,
                                                 p.support_min_ring_px, p.support_noise_k)
         support = support_mask(regions, higher, lower, p, capture.points, capture.outside_ground)
+        # the intensity search needs only the support: it starts before anything else is decided
+        window = load_window(regions, support) if p.intensity_circles and n else None
+        search = self._start_intensity_search(capture, regions, support, f, window) \
+            if p.intensity_circles and p.intensity_absorb_fragments and n else None
         up = up_direction(regions, p.support_max_tilt_deg, capture.outside_ground)
         cos_up = np.nan_to_num(regions.normal @ up) if n else np.zeros(0)
         level = cos_up >= np.cos(np.radians(p.product_max_tilt_deg))
@@ -395,9 +399,6 @@ class AreaCircle(Stage):
             small = regions.area_m2 < p.box_min_area_m2
             level |= noise_level(capture, regions, ~level & small, ~small, up, p.product_slope_noise_k)
         stands_out = np.nan_to_num(lower, nan=1.0) >= p.product_min_lower_frac
-        window = load_window(regions, support) if p.intensity_circles and n else None
-        search = self._start_intensity_search(capture, regions, support, f, window) \
-            if p.intensity_circles and p.intensity_absorb_fragments and n else None
         seam_parts: list[int] = []
         product_parts: list[int] = []
         seen_in_part = np.zeros(n, dtype=bool)  # product tops whose circle was found across dropouts
@@ -627,44 +628,44 @@ def border_height_fractions(capture: Capture, regions: Regions, ring_m: float, s
     r_px = np.maximum(1, np.rint(ring_m * f / cen[sel, 2])).astype(np.int64)
     points = capture.points.reshape(-1, 3)
 
-    def ring_heights(part: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Region position and height above its region's plane of every ring pixel of ``part``."""
+    def fill(part: np.ndarray, radii: np.ndarray) -> None:
+        """``out`` and ``low`` of the regions ``part`` (ring radii ``radii``): each region's ring
+        and noise are its own, so the regions can be measured in any grouping."""
         if not part.size:
-            return np.zeros(0, np.int64), np.zeros(0)
+            return
         rings = [_rings(regions, capture.valid, part[radii == r], int(r)) for r in np.unique(radii)]
-        pos = np.concatenate([p for p, _ in rings])
-        return pos, _plane_heights(points, np.concatenate([s for _, s in rings]), pos, cen, nrm)
+        pos = np.concatenate([q for q, _ in rings])
+        height = _plane_heights(points, np.concatenate([s for _, s in rings]), pos, cen, nrm)
+        count = np.bincount(pos, minlength=n)
+        decide = np.sort(part[count[part] >= min_ring_px])
+        if not decide.size:
+            return
+        step = np.full(n, float(step_m))
+        if noise_k > 0:
+            # compare heights in units of the region's own measurement noise (robust spread of
+            # its points about its plane), so a noisy consumer sensor does not make a floor look
+            # ringed by lower pixels
+            own = [regions.pixels(int(rid)) for rid in regions.ids[decide]]
+            own = [o[::max(1, o.size // 400)] for o in own]
+            seg = np.repeat(decide, [o.size for o in own])
+            dist = _plane_heights(points, np.concatenate(own), seg, cen, nrm)
+            counts = np.bincount(seg, minlength=n)
+            med = segment_medians(dist, seg, counts)
+            sigma = MAD_TO_SIGMA * segment_medians(np.abs(dist - med[seg]), seg, counts)
+            noise = noise_k * sigma
+            step = np.where(noise > step, noise, step)
+        out[decide] = np.bincount(pos, weights=height > step[pos], minlength=n)[decide] / count[decide]
+        low[decide] = np.bincount(pos, weights=height < -step[pos], minlength=n)[decide] / count[decide]
 
-    # each region's ring is its own (tiles do not touch), so the regions are split into two halves
-    # of about equal crop area, one measured on the helper thread (mostly OpenCV and numpy)
+    # the regions are split into two halves of about equal crop area, one measured on the helper
+    # thread (mostly OpenCV and numpy); each fills its own entries of ``out`` and ``low``
     bb = regions.bbox[sel].astype(np.int64)
     crop_area = (bb[:, 2] - bb[:, 0] + 1 + 2 * r_px) * (bb[:, 3] - bb[:, 1] + 1 + 2 * r_px)
     helper = np.zeros(sel.size, bool)
     helper[np.argsort(-crop_area, kind="stable")[1::2]] = True
-    other = background(lambda: ring_heights(sel[helper], r_px[helper]))
-    pos, height = ring_heights(sel[~helper], r_px[~helper])
-    pos_other, height_other = other.result()
-    pos, height = np.concatenate([pos, pos_other]), np.concatenate([height, height_other])
-    count = np.bincount(pos, minlength=n)
-    decide = np.flatnonzero(fine & (count >= min_ring_px))
-    if not decide.size:
-        return out, low
-    step = np.full(n, float(step_m))
-    if noise_k > 0:
-        # compare heights in units of the region's own measurement noise (robust spread of
-        # its points about its plane), so a noisy consumer sensor does not make a floor look
-        # ringed by lower pixels
-        own = [regions.pixels(int(rid)) for rid in regions.ids[decide]]
-        own = [o[::max(1, o.size // 400)] for o in own]
-        seg = np.repeat(decide, [o.size for o in own])
-        dist = _plane_heights(capture.points.reshape(-1, 3), np.concatenate(own), seg, cen, nrm)
-        counts = np.bincount(seg, minlength=n)
-        med = segment_medians(dist, seg, counts)
-        sigma = MAD_TO_SIGMA * segment_medians(np.abs(dist - med[seg]), seg, counts)
-        noise = noise_k * sigma
-        step = np.where(noise > step, noise, step)
-    out[decide] = np.bincount(pos, weights=height > step[pos], minlength=n)[decide] / count[decide]
-    low[decide] = np.bincount(pos, weights=height < -step[pos], minlength=n)[decide] / count[decide]
+    other = background(lambda: fill(sel[helper], r_px[helper]))
+    fill(sel[~helper], r_px[~helper])
+    other.result()
     return out, low
 
 
