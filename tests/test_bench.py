@@ -18,7 +18,7 @@ from framework.errors import DepalError
 from framework.evaluation import score_scene
 from framework.plugin_manager import build_registry, get_plugin_manager
 
-STAGES = ("segment", "classify", "group", "pose", "total", "wall")
+STAGES = ("segment", "classify", "group", "pose", "total", "wall", "cpu")
 
 
 @pytest.fixture(scope="module")
@@ -54,13 +54,21 @@ def test_bench_json_pipeline_and_modes(bench_doc):
     assert {"run_only", "flush_close"} <= set(rec)
     assert pipe["recording_file_mib"] > 0
     assert set(pipe["overhead_pct"]) == {"recorder_disabled", "recording"}
+    # the CPU time is the process's over the wall span: at most every core busy for all of it
+    nproc = d["machine"]["nproc"]
+    for name, mode in pipe["modes"].items():
+        cores = pipe["cores_used"][name]
+        assert cores == pytest.approx(mode["stages"]["cpu"]["median_ms"] / mode["stages"]["wall"]["median_ms"],
+                                      abs=1e-3)
+        assert 0 < cores <= nproc * 1.05 + 0.05
 
 
 def test_bench_json_peer_recognition_memory(bench_doc):
     d = bench_doc
     assert d["peer"]["runs"] == 2
-    for key in ("cloud", "voxel", "floor", "cluster", "fit", "total", "wall"):
+    for key in ("cloud", "voxel", "floor", "cluster", "fit", "total", "wall", "cpu"):
         _check_stats(d["peer"]["stages"][key], 2)
+    assert 0 < d["peer"]["cores_used"] <= d["machine"]["nproc"] * 1.05 + 0.05
     for who in ("depal", "peer"):
         r = d["recognition"][who]
         assert r["scored"] > 0 and 0 <= r["recognised"] <= r["scored"]
@@ -103,7 +111,8 @@ def test_bench_text_report(tmp_path, capsys):
     assert code == 0
     out = capsys.readouterr().out
     for text in ("segment", "classify", "group", "pose", "total", "median", "p95", "1 timed runs per mode",
-                 "peer baseline", "recognition", "time ratio depal / peer", "size sweep", "item sweep"):
+                 "peer baseline", "recognition", "time ratio depal / peer", "size sweep", "item sweep",
+                 "cores kept busy"):
         assert text in out
     assert "large input" not in out
 

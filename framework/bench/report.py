@@ -8,10 +8,13 @@ JSON (``depal bench --json OUT``, format ``depal.bench/1``; times in ms, memory 
   ``rerun``, ``depal``, ``date_utc``, ``loadavg_1min`` (at the start; ``loadavg_1min_end`` at the end)
 - ``scenes``: ``source``, ``count``, ``names``, ``resolutions``
 - ``pipeline``: ``runs_per_mode``; ``modes`` -> ``off`` | ``recorder_disabled`` | ``recording``
-  -> ``stages`` (segment, classify, group, pose, total from ``Result.timing_ms``; ``wall``; with
-  recording also ``run_only`` and ``flush_close``); ``overhead_pct`` (median wall vs ``off``);
+  -> ``stages`` (segment, classify, group, pose, total from ``Result.timing_ms``; ``wall``;
+  ``cpu``, the process's CPU time over the wall span, every thread; with recording also
+  ``run_only`` and ``flush_close``); ``cores_used`` (median cpu / median wall per mode);
+  ``overhead_pct`` (median wall vs ``off``);
   ``recording_file_mib`` (median .rrd size)
-- ``peer``: ``name``, ``params``, ``runs``, ``stages`` (cloud, voxel, floor, cluster, fit, total, wall)
+- ``peer``: ``name``, ``params``, ``runs``, ``stages`` (cloud, voxel, floor, cluster, fit, total, wall,
+  cpu), ``cores_used``
 - ``recognition`` -> ``depal`` | ``peer``: ``rate`` (in [0, 1]), ``recognised``, ``scored``,
   ``detections``, ``false_positives``, ``categories``
 - ``time_ratio_depal_over_peer``: median total of depal / median total of the peer
@@ -36,8 +39,8 @@ from pathlib import Path
 from typing import Any
 
 BENCH_FORMAT = "depal.bench/1"
-STAGE_ROWS: tuple[str, ...] = ("segment", "classify", "group", "pose", "total", "wall")
-PEER_ROWS: tuple[str, ...] = ("cloud", "voxel", "floor", "cluster", "fit", "total", "wall")
+STAGE_ROWS: tuple[str, ...] = ("segment", "classify", "group", "pose", "total", "wall", "cpu")
+PEER_ROWS: tuple[str, ...] = ("cloud", "voxel", "floor", "cluster", "fit", "total", "wall", "cpu")
 
 
 def machine_info() -> dict[str, Any]:
@@ -116,8 +119,14 @@ def format_text(doc: dict[str, Any]) -> str:
            f"config {doc['config']}; {sc['count']} scene(s) ({sc['source']}; {res}); "
            f"{doc['warmup_runs_per_scene']} untimed warm-up run per scene, then {doc['repeats']} repeat(s): "
            f"{pipe['runs_per_mode']} timed runs per mode", "",
-           "pipeline (stages from Result.timing_ms; wall = Engine.run, recording: + flush and close)"]
+           "pipeline (stages from Result.timing_ms; wall = Engine.run, recording: + flush and close; "
+           "cpu = the process's CPU time over wall, every thread)"]
     out += _stage_table({k: v["stages"] for k, v in pipe["modes"].items()}, STAGE_ROWS)
+    cores = pipe.get("cores_used", {})
+    if cores:
+        out.append("  cores kept busy (median cpu / median wall): "
+                   + ", ".join(f"{m} {c:.2f}" for m, c in cores.items() if c is not None)
+                   + f" of {m['nproc']}")
     for mode, pct in pipe["overhead_pct"].items():
         out.append(f"  overhead of {mode}: {pct:+.1f}% median wall time" if pct is not None else "")
     if "recording_file_mib" in pipe:
@@ -127,6 +136,8 @@ def format_text(doc: dict[str, Any]) -> str:
                 f"DBSCAN eps {peer['params']['cluster_eps_m']} m, plane + min-area rectangle per cluster), "
                 f"{peer['runs']} runs"]
     out += _stage_table({"peer": peer["stages"]}, PEER_ROWS)
+    if peer.get("cores_used") is not None:
+        out.append(f"  cores kept busy (median cpu / median wall): {peer['cores_used']:.2f} of {m['nproc']}")
     rec = doc["recognition"]
     out += ["", "recognition (IoU of projected top-face rectangles >= 0.5)",
             f"  depal: {_rate(rec['depal'])}", f"  peer:  {_rate(rec['peer'])}"]

@@ -79,6 +79,12 @@ def _recognition(name: str, scenes: Sequence[BenchScene], results: Sequence[Resu
                            for c, st in summary.categories.items() if c != ALL}}
 
 
+def _cores(samples: dict[str, list[float]]) -> float | None:
+    """Median CPU time over median wall time of one mode's runs (None without both)."""
+    cpu, wall = Stats.of(samples.get("cpu", [])).median, Stats.of(samples.get("wall", [])).median
+    return round(cpu / wall, 3) if math.isfinite(cpu) and math.isfinite(wall) and wall > 0 else None
+
+
 def _pct(a: float, b: float) -> float | None:
     return round(100.0 * (a / b - 1.0), 2) if b > 0 and math.isfinite(a) and math.isfinite(b) else None
 
@@ -128,7 +134,8 @@ class Bench:
             rrd = list(timer.rrd_bytes)
         doc["pipeline"] = self._pipeline(runs, modes, rrd)
         doc["peer"] = {"name": PEER_NAME, "params": self.peer.params.model_dump(mode="json"),
-                       "runs": runs.peer.runs, "stages": _stats_json(runs.peer.values)}
+                       "runs": runs.peer.runs, "stages": _stats_json(runs.peer.values),
+                       "cores_used": _cores(runs.peer.values)}
         doc["recognition"] = {"depal": _recognition("depal", scenes, runs.results),
                               "peer": _recognition(PEER_NAME, scenes, runs.peer_results)}
         peer_total = Stats.of(runs.peer.values.get("total", [])).median
@@ -143,6 +150,7 @@ class Bench:
     def _pipeline(self, runs: SceneRuns, modes: Sequence[str], rrd: list[int]) -> dict[str, Any]:
         out: dict[str, Any] = {"runs_per_mode": runs.modes[MODE_OFF].runs,
                                "modes": {m: {"stages": _stats_json(runs.modes[m].values)} for m in modes}}
+        out["cores_used"] = {m: _cores(runs.modes[m].values) for m in modes}
         off = _median(runs, "wall")
         out["overhead_pct"] = {m: _pct(_median(runs, "wall", m), off) for m in modes if m != MODE_OFF}
         if rrd:

@@ -34,6 +34,10 @@ MODE_RECORD = "recording"
 MODES: tuple[str, ...] = (MODE_OFF, MODE_DISABLED, MODE_RECORD)
 WALL = "wall"
 """Key of the wall time of ``Engine.run`` (for ``recording``: run + flush + close)."""
+CPU = "cpu"
+"""Key of the process's CPU time over the same span as :data:`WALL`, every thread counted (the
+pipeline's helper thread, OpenCV's and Open3D's pools, the recorder's): ``cpu / wall`` is how many
+cores a run kept busy."""
 
 
 @dataclass(frozen=True)
@@ -107,6 +111,7 @@ class EngineTimer:
         from framework.recording import RerunRecorder
 
         cap = fresh(capture)
+        c0 = time.process_time()
         if mode == MODE_OFF:
             t0 = time.perf_counter()
             result = self.engine.run(cap, index=index)
@@ -129,21 +134,26 @@ class EngineTimer:
             if path.exists():
                 self.rrd_bytes.append(path.stat().st_size)
                 path.unlink()
+        cpu = (time.process_time() - c0) * 1000.0
         if samples is not None:
             samples.add_timing(result.timing_ms, TIMING_KEYS)
             samples.add(WALL, wall)
+            samples.add(CPU, cpu)
         return result
 
 
 def time_peer(peer: Any, capture: Capture, samples: Samples | None, keys: Sequence[str]) -> Result:
     """One timed run of the peer baseline."""
     cap = fresh(capture)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     result = peer.run(cap)
     wall = _ms(t0)
+    cpu = (time.process_time() - c0) * 1000.0
     if samples is not None:
         samples.add_timing(result.timing_ms, keys)
         samples.add(WALL, wall)
+        samples.add(CPU, cpu)
     return result
 
 
