@@ -16,8 +16,11 @@ ground has almost nothing below it), so what the crop leaves out is what the cla
 call ground: floor at its level with nothing raised on it.
 
 Raised samples are those more than ``min_height_m`` above that plane; an opening on the sample
-grid drops isolated ones (noise, stray returns), and the crop is their bounding box grown by
-``margin_m`` (in pixels at the raised samples' median depth, so more at a nearer load). No crop
+grid drops isolated ones (noise, stray returns), with unmeasured samples counting as raised for
+it (a dark or shiny load seen by a consumer RGB-D camera loses depth in specks all over, which
+left no 3x3 block wholly raised and cut such a load out of the crop), and the crop is their
+bounding box grown by ``margin_m`` (in pixels at the raised samples' median depth, so more at a
+nearer load). No crop
 is made when no ground is found, nothing stands on it, or the crop would keep more than
 ``max_keep_fraction`` of the image.
 
@@ -137,8 +140,11 @@ def work_area(capture: Capture, spec: WorkAreaSpec, seed: int) -> WorkArea | Non
     normal, offset = plane
     with np.errstate(invalid="ignore"):
         height = grid @ normal.astype(np.float32) + np.float32(offset)
-    raised = (ok & (height > spec.min_height_m)).astype(np.uint8)
-    raised = cv2.morphologyEx(raised, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    raised = ok & (height > spec.min_height_m)
+    # isolated raised samples are noise: a raised sample counts when its 3x3 block of samples is
+    # all raised or unmeasured (a dark or shiny load loses depth in specks, which must not erase it)
+    block = cv2.morphologyEx((raised | ~ok).astype(np.uint8), cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    raised = (block.astype(bool) & raised).astype(np.uint8)
     rows = np.flatnonzero(raised.any(axis=1))
     if not rows.size:
         return None

@@ -207,3 +207,29 @@ def test_isolated_returns_beyond_the_floor_do_not_stop_the_crop():
     noisy = type(cap)(cap.intensity, pts, cap.camera)
     assert work_area(noisy, WorkAreaSpec(), seed=0) is not None
     assert work_area(noisy, WorkAreaSpec(), seed=0).crop == work_area(cap, WorkAreaSpec(), seed=0).crop
+
+
+def test_a_load_that_loses_depth_in_specks_stays_in_the_crop():
+    # a dark pack seen by a consumer RGB-D camera keeps depth on only some pixels: about half of
+    # its samples are unmeasured, scattered, so hardly any 3x3 block of samples is wholly raised;
+    # the crop must still hold it (unmeasured samples neither raise nor lower a block)
+    dark = sb.BoxTop(-0.6, 0.0, 0.30, 0.40, 0.30)
+    scene = sb.Scene(boxes=[sb.BoxTop(0.20, -0.10, 0.25, 0.25, 0.45), dark])
+    cap = sb.render(scene, CAM, seed=11)
+    pts = cap.points.copy()
+    on_dark = sb.label_image(sb.Scene(boxes=[dark]), CAM) > 0
+    rng = np.random.default_rng(4)
+    pts[on_dark & (rng.random(on_dark.shape) < 0.5)] = np.nan
+    specked = type(cap)(cap.intensity, pts, cap.camera)
+    s = sample_stride(cap.shape)
+    grid_dark = on_dark[::s, ::s]
+    lost = ~specked.valid[::s, ::s]
+    assert 0.4 < lost[grid_dark].mean() < 0.6
+    r0, r1, c0, c1 = work_area(specked, WorkAreaSpec(), seed=0).crop
+    rows, cols = np.nonzero(on_dark)
+    margin_px = 0.1 * 600.0 / 2.8
+    assert c0 <= cols.min() - margin_px + s and r0 <= rows.min() - margin_px + s
+    assert r1 >= rows.max() + margin_px - s
+    # and a capture without the dark pack's depth at all crops to the other box alone
+    gone = type(cap)(cap.intensity, np.where(on_dark[..., None], np.float32(np.nan), cap.points), cap.camera)
+    assert work_area(gone, WorkAreaSpec(), seed=0).crop[2] > cols.max()
