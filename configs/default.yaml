@@ -11,8 +11,9 @@ segmenter:
   params:
     alpha: 0.25                  # eq. 1 weight of luminance vs curvature
     min_region_area_m2: 0.00015  # smaller regions are dropped
-    hole_max_span_steps: 2.0     # beyond the paper: a dropout hole between depths 2 steps apart is a
-                                 # boundary, not a speckle to bridge (RGB-D box edges over the floor)
+    hole_span_m: 0.02            # beyond the paper: a dropout hole between depths farther apart than
+    hole_max_span_steps: 0.5     # 2 cm + half a (noise-scaled) depth step is a boundary, not a speckle
+                                 # to bridge (RGB-D box edges over the floor)
     dark_bridge_window_m: 0.05   # beyond the paper: over dark pixels, dropouts are bridged in a 5 cm window
                                  # (a black carton returns depth only in blobs)
     crease_depth_m: 0.002        # the curvature that counts as a certain crease, when the sensor's own noise

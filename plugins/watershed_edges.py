@@ -35,8 +35,9 @@ pixels only, and a step needs two valid neighbours.
 Beyond the paper (each a param, see ``depal plugins``): on a noisy capture (neighbour threshold
 above twice ``depth_step_m``) steps are also sought between pixels up to ``step_span_px`` apart,
 so an edge smoothed into a ramp still bounds its face; small dropout holes and dense speckle are
-bridged (``hole_max_diameter_m``, ``bridge_window_m``), except holes between depths
-``hole_max_span_steps`` steps apart, and over dark pixels dropouts are also bridged in the wider
+bridged (``hole_max_diameter_m``, ``bridge_window_m``), except holes between depths farther apart
+than a face's slope across them plus the noise's range (``hole_span_m`` + ``hole_max_span_steps``
+steps), and over dark pixels dropouts are also bridged in the wider
 ``dark_bridge_window_m`` (a black carton loses its depth in blobs).
 """
 
@@ -126,9 +127,15 @@ class WatershedEdges(Stage):
         min_region_area_m2: float = Field(default=1.5e-4, ge=0.0, le=10.0)
         """Regions with a smaller metric area are dropped (a 28 mm cap is 6.2e-4 m2)."""
         hole_max_span_steps: float = Field(default=0.0, ge=0.0, le=100.0)
-        """Beyond the paper, 0 = off: a dropout hole whose valid neighbours span more than this
-        many depth steps (``depth_step_m`` or the noise-scaled step) is not bridged: it lies on a
-        step between two surfaces (a box edge over the floor seen through a few missing pixels)."""
+        """Beyond the paper, 0 = off (with ``hole_span_m`` 0): a dropout hole whose valid
+        neighbours span more than ``hole_span_m`` plus this many depth steps (``depth_step_m`` or
+        the noise-scaled neighbour step) is not bridged: it lies on a step between two surfaces
+        (a box edge over the floor seen through a few missing pixels). The steps are the noise's
+        share: the neighbour step is 8 sigmas of the neighbour differences, ~11 of a pixel's
+        depth noise, so half a step is the range of a ring of noisy depths."""
+        hole_span_m: float = Field(default=0.0, ge=0.0, le=1.0)
+        """The metric share of that limit: how much one surface's depth may change across a
+        bridgeable hole (its slope; 2 cm is a 45-degree face over a 15 mm hole, plus margin)."""
         hole_max_diameter_m: float = Field(default=0.015, ge=0.0, le=0.1)
         """Dropout holes (connected invalid pixels) no wider and no larger than a disc of this
         diameter are bridged: seeds and basins grow across them, so a speckled dark or shiny
@@ -170,7 +177,7 @@ class WatershedEdges(Stage):
             z = capture.points[..., 2]
             step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, capture.filled_planes[2],
                                                   p.step_span_px, view_sigma)
-            span = p.hole_max_span_steps * thr if p.hole_max_span_steps > 0 else np.inf
+            span = hole_span_limit(p.hole_span_m, p.hole_max_span_steps, thr)
             holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px), z, span)
             if p.bridge_min_valid_frac < 1.0:
                 holes |= dense_dropouts(capture.points[..., 2], valid,
@@ -563,6 +570,15 @@ def diagonal_line_sums(mask: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray
     main_sum = main[r0:r0 + rows, c0:c0 + cols] - main[:rows, :cols]
     anti_sum = anti[r0:r0 + rows, 1:1 + cols] - anti[:rows, c0 + 1:c0 + 1 + cols]
     return main_sum, anti_sum
+
+
+def hole_span_limit(span_m: float, span_steps: float, step_m: float) -> float:
+    """The depth range of a hole's valid neighbours beyond which it lies on a step (is not
+    bridged): ``span_m + span_steps * step_m`` metres, with ``step_m`` the neighbour step
+    threshold; infinite (every small hole bridged) when both shares are 0."""
+    if span_m <= 0 and span_steps <= 0:
+        return float("inf")
+    return float(span_m + span_steps * step_m)
 
 
 def small_holes(valid: np.ndarray, max_diameter_px: float, z: np.ndarray | None = None,

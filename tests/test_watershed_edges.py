@@ -275,6 +275,33 @@ def test_hole_span_rule_separates_a_box_from_the_floor_across_dropouts():
     assert box_label > 0 and (regions.labels[floor_px] == box_label).mean() < 0.01
 
 
+def test_hole_span_limit_is_a_slope_share_plus_a_noise_share():
+    assert we.hole_span_limit(0.02, 0.5, 0.10) == pytest.approx(0.07)
+    assert we.hole_span_limit(0.0, 2.0, 0.012) == pytest.approx(0.024)
+    assert we.hole_span_limit(0.0, 0.0, 0.05) == float("inf")
+
+
+def test_on_a_noisy_sensor_a_hole_on_an_edge_is_kept_and_one_inside_a_face_bridged():
+    """9 mm of depth noise (neighbour step threshold ~10 cm): a 3 x 3 dropout hole on a 15 cm edge
+    has neighbours 13-17 cm apart, one inside a face only the noise's ~4 cm. Two noise-scaled
+    steps (~20 cm) bridge both; 2 cm plus half a step (~7 cm) keeps the edge's hole a boundary
+    and still bridges the face's."""
+    rng = np.random.default_rng(5)
+    h, w = 60, 80
+    z = np.where(np.arange(w)[None, :] < 40, 1.65, 1.80) + rng.normal(0.0, 0.009, (h, w))
+    z = z.astype(np.float32)
+    valid = np.ones((h, w), bool)
+    valid[20:23, 39:42] = False  # on the edge
+    valid[40:43, 15:18] = False  # inside the near face
+    z[~valid] = np.nan
+    thr = we.depth_steps_and_threshold(z, valid, 0.01, 8.0)[1]
+    assert 0.08 < thr < 0.14
+    old = we.small_holes(valid, 5.0, z, we.hole_span_limit(0.0, 2.0, thr))
+    new = we.small_holes(valid, 5.0, z, we.hole_span_limit(0.02, 0.5, thr))
+    assert old[20:23, 39:42].all() and old[40:43, 15:18].all()
+    assert not new[20:23, 39:42].any() and new[40:43, 15:18].all()
+
+
 def _ramped_box(noise_m: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Depth (m) of a 0.4 m tall box top over a floor at 1.8 m whose edges a sensor smoothed into
     5-pixel ramps (8 cm per pixel), with white noise; and the box-top mask."""
