@@ -11,6 +11,8 @@ segmenter:
   params:
     alpha: 0.25                  # eq. 1 weight of luminance vs curvature
     min_region_area_m2: 0.00015  # smaller regions are dropped
+    ramp_average_m: 0.04         # beyond the paper: on consumer RGB-D, ramped edges are also sought on the
+    ramp_plateau_m: 0.01         # depth averaged 4 cm along them, leading from one level to another
     hole_span_m: 0.02            # beyond the paper: a dropout hole between depths farther apart than
     hole_max_span_steps: 0.5     # 2 cm + half a (noise-scaled) depth step is a boundary, not a speckle
                                  # to bridge (RGB-D box edges over the floor)

@@ -34,7 +34,9 @@ pixels only, and a step needs two valid neighbours.
 
 Beyond the paper (each a param, see ``depal plugins``): on a noisy capture (neighbour threshold
 above twice ``depth_step_m``) steps are also sought between pixels up to ``step_span_px`` apart,
-so an edge smoothed into a ramp still bounds its face; small dropout holes and dense speckle are
+so an edge smoothed into a ramp still bounds its face, and on a very noisy one (above four times)
+also on the depth averaged ``ramp_average_m`` along the edge (:func:`ramp_steps`: the noise of a
+consumer RGB-D camera is correlated over several pixels); small dropout holes and dense speckle are
 bridged (``hole_max_diameter_m``, ``bridge_window_m``), except holes between depths farther apart
 than a face's slope across them plus the noise's range (``hole_span_m`` + ``hole_max_span_steps``
 steps), and over dark pixels dropouts are also bridged in the wider
@@ -99,6 +101,16 @@ class WatershedEdges(Stage):
         into a ramp (consumer RGB-D flying pixels) still bounds its surface; 1 = neighbours only.
         Only on a noisy capture (neighbour threshold above twice ``depth_step_m``); the marked
         band then reaches up to ``span - 1`` pixels into the faces beside the ramp."""
+        ramp_average_m: float = Field(default=0.0, ge=0.0, le=0.2)
+        """Beyond the paper, 0 = off: on a very noisy capture (neighbour step above four times
+        ``depth_step_m``: consumer RGB-D) whose depth noise is correlated over several pixels, a
+        ramped edge is also sought on the depth averaged over this length along it (rows for
+        vertical differences, columns for horizontal ones): the noise averages out along an edge,
+        its rise does not (:func:`ramp_steps`)."""
+        ramp_plateau_m: float = Field(default=0.01, ge=0.0, le=0.1)
+        """... and such a step must lead from one level to another: the averaged depths this far
+        beyond both of its ends differ as much, the same way (a valley between two rolls of a
+        pack goes down and up again)."""
         marker_edge_max: float = Field(default=0.2, gt=0.0, lt=1.0)
         """Edge value below which a pixel may be a surface interior (a watershed seed)."""
         bridge_window_m: float = Field(default=0.01, gt=0.0, le=0.1)
@@ -177,6 +189,10 @@ class WatershedEdges(Stage):
             z = capture.points[..., 2]
             step, thr = depth_steps_and_threshold(z, valid, p.depth_step_m, p.step_noise_k, capture.filled_planes[2],
                                                   p.step_span_px, view_sigma)
+            if p.ramp_average_m > 0 and thr > _RAMP_NOISE_RATIO * p.depth_step_m:
+                step |= ramp_steps(capture.filled_planes[2], valid, p.depth_step_m, p.step_noise_k, p.step_span_px,
+                                   odd_at_least_1(metres_to_px(p.ramp_average_m, fp, limit_px)),
+                                   metres_to_px(p.ramp_plateau_m, fp, limit_px))
             span = hole_span_limit(p.hole_span_m, p.hole_max_span_steps, thr)
             holes = small_holes(valid, metres_to_px(p.hole_max_diameter_m, fp, limit_px), z, span)
             if p.bridge_min_valid_frac < 1.0:
@@ -465,6 +481,71 @@ def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, n
                 else:
                     out[o:n - k + o, :] |= far
     return out, thr
+
+
+_RAMP_NOISE_RATIO = 4.0
+"""Ramp steps (:func:`ramp_steps`) apply when the neighbour threshold exceeds this times
+``depth_step_m`` (consumer RGB-D: 6-12 cm; structured light, even at 3.8 m: 1.0-2.4 cm)."""
+
+
+def ramp_steps(zf: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float, span_px: int,
+               average_px: int, plateau_px: float) -> np.ndarray:
+    """Depth steps of a ramped edge under depth noise correlated over several pixels.
+
+    A consumer RGB-D camera's noise at 4 pixels apart is as large as a 13-15 cm edge smoothed
+    over 4-5 pixels, so no pixel pair shows that edge above the noise (:func:`depth_steps`). Along
+    the edge, though, the noise varies and the rise does not. For each axis the depth is
+    averaged over ``average_px`` valid pixels across it (a horizontal edge is averaged along the
+    row), and pixels ``k`` = 1..``span_px`` apart whose averaged depths differ by more than
+    ``max(k * step_m, noise_k * sigma_k)`` are a step, with the pixels between. ``sigma_k`` is
+    measured on those averaged differences in this capture. The step must also lead from one level
+    to another: the averaged depths ``plateau_px`` beyond both ends differ by as much, the same way.
+
+    Parameters
+    ----------
+    zf : (H, W) float32 depth, 0 where invalid (``Capture.filled_planes[2]``).
+    valid : (H, W) bool.
+
+    Returns
+    -------
+    (H, W) bool, valid pixels only.
+    """
+    m = max(0, int(round(plateau_px)))
+    validf = valid.astype(np.float32)
+    out = np.zeros(valid.shape, np.uint8)
+    for axis in (1, 0):  # differences along axis, the depth averaged across it
+        ks = (1, average_px) if axis == 1 else (average_px, 1)  # OpenCV's (width, height)
+        num = cv2.boxFilter(zf, -1, ks, normalize=False, borderType=cv2.BORDER_CONSTANT)
+        cnt = cv2.boxFilter(validf, -1, ks, normalize=False, borderType=cv2.BORDER_CONSTANT)
+        mean = num / np.maximum(cnt, np.float32(1))
+        ok = cnt >= average_px / 2.0
+        n = mean.shape[axis]
+
+        def cut(x: np.ndarray, lo: int, hi: int, axis: int = axis) -> np.ndarray:  # x[lo:hi] along axis
+            return x[:, lo:hi] if axis == 1 else x[lo:hi, :]
+
+        for k in range(1, span_px + 1):
+            if n <= k + 2 * m:
+                continue
+            rise = cut(mean, k, n) - cut(mean, 0, n - k)  # from i to i + k
+            pair = cut(ok, k, n) & cut(ok, 0, n - k)
+            thr_k = max(k * step_m, noise_k * robust_sigma(np.abs(rise), pair))
+            far = pair & (np.abs(rise) > np.float32(thr_k))
+            if m > 0:  # from i - m to i + k + m as well, the same way: one level to another
+                beyond = cut(mean, k + 2 * m, n) - cut(mean, 0, n - k - 2 * m)
+                level = cut(ok, k + 2 * m, n) & cut(ok, 0, n - k - 2 * m) & (np.abs(beyond) > np.float32(thr_k))
+                same_way = np.zeros(far.shape, bool)
+                inner = cut(rise, m, m + (n - k - 2 * m))
+                cut(same_way, m, n - k - m)[...] = level & (beyond * inner > 0)
+                far &= same_way
+            # mark the two ends and the ramp between them: i .. i + k
+            start = np.zeros(valid.shape, np.uint8)
+            cut(start, 0, n - k)[...] = far
+            kernel = np.ones((1, k + 1) if axis == 1 else (k + 1, 1), np.uint8)
+            anchor = (k, 0) if axis == 1 else (0, k)  # the kernel's far end: start .. start + k
+            cv2.bitwise_or(out, cv2.dilate(start, kernel, anchor=anchor, borderType=cv2.BORDER_CONSTANT,
+                                           borderValue=0), dst=out)
+    return out.astype(bool) & valid
 
 
 def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_frac: float,

@@ -302,6 +302,60 @@ def test_on_a_noisy_sensor_a_hole_on_an_edge_is_kept_and_one_inside_a_face_bridg
     assert not new[20:23, 39:42].any() and new[40:43, 15:18].all()
 
 
+def test_ramp_steps_take_an_edge_from_one_level_to_another_not_a_valley():
+    """On the depth averaged along an edge, a 12 cm rise over 4 pixels is a step; a valley as
+    deep and narrow (down and up again: between two rolls of a pack) is none, with the plateau
+    check; without it both are."""
+    h, w = 40, 120
+    u = np.arange(w, dtype=np.float64)
+    edge = 1.80 - 0.12 * np.clip((u - 30.0) / 4.0, 0.0, 1.0)  # floor, then a top from u = 34
+    valley = 1.68 + 0.12 * np.clip(1.0 - np.abs(u - 90.0) / 3.0, 0.0, 1.0)  # dip at u = 90
+    z = np.where(u < 60, edge, valley)[None, :].repeat(h, 0).astype(np.float32)
+    z += np.random.default_rng(2).normal(0.0, 0.002, z.shape).astype(np.float32)
+    valid = np.ones(z.shape, bool)
+    with_plateau = we.ramp_steps(z, valid, 0.01, 8.0, 4, 9, 6)
+    without = we.ramp_steps(z, valid, 0.01, 8.0, 4, 9, 0)
+    rows = slice(5, 35)
+    assert with_plateau[rows, 28:37].any(axis=1).all() and without[rows, 28:37].any(axis=1).all()
+    assert without[rows, 85:96].any(axis=1).all()
+    assert not with_plateau[rows, 70:110].any()
+    assert not with_plateau[rows, 45:60].any() and not with_plateau[rows, :20].any()
+
+
+def test_carton_packs_on_a_pallet_seen_by_consumer_rgbd_are_found_with_ramp_steps(tmp_path):
+    """Four carton packs on a pallet, rendered with the consumer RGB-D model at 640x480 and 1.5 m
+    (the layout of probe_vga15 scene-0009, its other items left out). Their edges over the deck
+    rise 13-20 cm over 4-5 pixels under noise correlated over several pixels: no pixel pair
+    shows them, the packs leak into the deck and are dropped as support. With the depth averaged
+    4 cm along the edges (the default) all four are found."""
+    import yaml
+
+    from framework.engine import Engine
+    from framework.evaluation import score_scene
+    from plugins.synth.source import SyntheticSource
+
+    pack = {"category": "packs", "yaw_deg": 0.0, "tilt_deg": [0.0, 0.0], "grid": [2, 3],
+            "product_m": [0.095, 0.064, 0.167], "cap_diameter_m": 0.03, "core_diameter_m": 0.045,
+            "gap_m": 0.0018, "appearance_seed": 911053619}
+    layout = {"name": "four carton packs, consumer RGB-D at 640x480 and 1.5 m", "seed": 1183395534,
+              "camera": {"sensor": "rgbd_consumer", "resolution_px": [640, 480], "distance_m": 1.5,
+                         "target_m": [0.0095, 0.0018], "tilt_deg": [2.8054, -0.6456], "yaw_deg": 178.9095},
+              "pallet": "eur",
+              "items": [dict(pack, position_m=[x, 0.0474]) for x in (-0.4589, -0.248, -0.0241, 0.1759)]}
+    path = tmp_path / "layout.yaml"
+    path.write_text(yaml.safe_dump(layout))
+    scene = SyntheticSource(SyntheticSource.Params(layout_file=str(path)), seed=0).generate(0)
+    found = {}
+    for ramp_m in (0.04, 0.0):
+        engine = Engine.from_file("configs/default.yaml")
+        seg = engine.graph.segmenter
+        seg.params = seg.params.model_copy(update={"ramp_average_m": ramp_m})
+        score = score_scene(scene.ground_truth, engine.run(scene.capture), scene.capture.camera)
+        found[ramp_m] = (int((score.recognised & score.scored).sum()), int(score.scored.sum()), score.false_positives)
+    assert found[0.04] == (4, 4, 0)
+    assert found[0.0][0] <= 1
+
+
 def _ramped_box(noise_m: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Depth (m) of a 0.4 m tall box top over a floor at 1.8 m whose edges a sensor smoothed into
     5-pixel ramps (8 cm per pixel), with white noise; and the box-top mask."""
