@@ -33,4 +33,6 @@ def test_the_default_config_finds_the_noisy_pack_whole(seed):
 def test_without_the_noise_level_rule_the_pack_falls_apart():
     engine = Engine.from_file(CONFIGS / "ablations" / "no-noise-level.yaml")
     whole = [p for seed in range(4) for p in _packs(engine, seed) if p[0] == 6]
-    assert len(whole) <= 1  # (seed 1 stays whole by chance; 0, 2 and 3 keep 4 of the 6 lids)
+    # seeds 1 and 3 stay whole (3 since the ramp steps, which keep more lids apart from the floor);
+    # 0 and 2 keep 4 and 5 of the 6 lids, where the default keeps all 6 on every seed
+    assert len(whole) <= 2
