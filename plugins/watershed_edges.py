@@ -55,7 +55,7 @@ from pydantic import Field
 from framework import geometry
 from framework.hookspecs import hookimpl
 from framework.parallel import background, shared_map
-from framework.robust import robust_sigma
+from framework.robust import NOISE_SAMPLE_STRIDE, robust_sigma, sigma_about_zero
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
 from plugins.view_noise import curvature_sigma, outside_samples, step_sigma
@@ -529,15 +529,22 @@ def ramp_steps(zf: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
                 continue
             rise = cut(mean, k, n) - cut(mean, 0, n - k)  # from i to i + k
             pair = cut(ok, k, n) & cut(ok, 0, n - k)
-            thr_k = max(k * step_m, noise_k * robust_sigma(np.abs(rise), pair))
+            st = NOISE_SAMPLE_STRIDE  # (robust_sigma's sample of |rise|; the sigma takes |x| itself)
+            thr_k = max(k * step_m, noise_k * sigma_about_zero(rise[::st, ::st][pair[::st, ::st]]))
             far = pair & (np.abs(rise) > np.float32(thr_k))
             if m > 0:  # from i - m to i + k + m as well, the same way: one level to another
-                beyond = cut(mean, k + 2 * m, n) - cut(mean, 0, n - k - 2 * m)
-                level = cut(ok, k + 2 * m, n) & cut(ok, 0, n - k - 2 * m) & (np.abs(beyond) > np.float32(thr_k))
-                same_way = np.zeros(far.shape, bool)
-                inner = cut(rise, m, m + (n - k - 2 * m))
-                cut(same_way, m, n - k - m)[...] = level & (beyond * inner > 0)
-                far &= same_way
+                rows, cols = np.nonzero(far)  # (few: the candidate edges)
+                at = cols if axis == 1 else rows
+                inside = (at >= m) & (at + k + m < n)
+                lo, hi = at - m, at + k + m
+                if axis == 1:
+                    a_lo, a_hi = (rows, np.clip(lo, 0, n - 1)), (rows, np.clip(hi, 0, n - 1))
+                else:
+                    a_lo, a_hi = (np.clip(lo, 0, n - 1), cols), (np.clip(hi, 0, n - 1), cols)
+                beyond = mean[a_hi] - mean[a_lo]
+                level = ok[a_lo] & ok[a_hi] & (np.abs(beyond) > np.float32(thr_k))
+                keep = inside & level & (beyond * rise[rows, cols] > 0)
+                far[rows[~keep], cols[~keep]] = False
             # mark the two ends and the ramp between them: i .. i + k
             start = np.zeros(valid.shape, np.uint8)
             cut(start, 0, n - k)[...] = far
