@@ -55,7 +55,7 @@ from pydantic import Field
 from framework import geometry
 from framework.hookspecs import hookimpl
 from framework.parallel import background, shared_map
-from framework.robust import NOISE_SAMPLE_STRIDE, robust_sigma, sigma_about_zero
+from framework.robust import robust_sigma
 from framework.stages import SEGMENTER, Stage, StageParams
 from framework.types import Capture, Regions
 from plugins.view_noise import curvature_sigma, outside_samples, step_sigma
@@ -474,13 +474,25 @@ def depth_steps_and_threshold(z: np.ndarray, valid: np.ndarray, step_m: float, n
             dz = np.abs(np.subtract(zf[a], zf[b]))
             pair = valid[a] & valid[b]
             thr_k = max(k * step_m, noise_k * (robust_sigma(dz, pair) if sigma_of is None else sigma_of(k, axis)))
-            far = pair & (dz > thr_k)
-            for o in range(k + 1):  # the two ends and the ramp between them
-                if axis == 1:
-                    out[:, o:n - k + o] |= far
-                else:
-                    out[o:n - k + o, :] |= far
+            mark_spans(out, pair & (dz > thr_k), k, axis)
     return out, thr
+
+
+def mark_spans(out: np.ndarray, far: np.ndarray, k: int, axis: int) -> None:
+    """Set in ``out`` ((H, W) bool, in place) both ends of every pair of pixels ``k`` apart along
+    ``axis`` that ``far`` flags, and the pixels between them (a ramp between two depths).
+
+    ``far`` is indexed by each pair's first pixel: (H, W - k) along rows (``axis`` 1), (H - k, W)
+    along columns."""
+    start = np.zeros(out.shape, np.uint8)
+    if axis == 1:
+        start[:, :far.shape[1]] = far
+    else:
+        start[:far.shape[0], :] = far
+    kernel = np.ones((1, k + 1) if axis == 1 else (k + 1, 1), np.uint8)
+    anchor = (k, 0) if axis == 1 else (0, k)  # the kernel's far end: a first pixel i marks i .. i + k
+    grown = cv2.dilate(start, kernel, anchor=anchor, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    out |= grown.view(bool)
 
 
 _RAMP_NOISE_RATIO = 4.0
@@ -512,7 +524,7 @@ def ramp_steps(zf: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
     """
     m = max(0, int(round(plateau_px)))
     validf = valid.astype(np.float32)
-    out = np.zeros(valid.shape, np.uint8)
+    out = np.zeros(valid.shape, bool)
     for axis in (1, 0):  # differences along axis, the depth averaged across it
         ks = (1, average_px) if axis == 1 else (average_px, 1)  # OpenCV's (width, height)
         num = cv2.boxFilter(zf, -1, ks, normalize=False, borderType=cv2.BORDER_CONSTANT)
@@ -529,8 +541,7 @@ def ramp_steps(zf: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
                 continue
             rise = cut(mean, k, n) - cut(mean, 0, n - k)  # from i to i + k
             pair = cut(ok, k, n) & cut(ok, 0, n - k)
-            st = NOISE_SAMPLE_STRIDE  # (robust_sigma's sample of |rise|; the sigma takes |x| itself)
-            thr_k = max(k * step_m, noise_k * sigma_about_zero(rise[::st, ::st][pair[::st, ::st]]))
+            thr_k = max(k * step_m, noise_k * robust_sigma(rise, pair))  # (the sigma takes |rise| itself)
             far = pair & (np.abs(rise) > np.float32(thr_k))
             if m > 0:  # from i - m to i + k + m as well, the same way: one level to another
                 rows, cols = np.nonzero(far)  # (few: the candidate edges)
@@ -545,14 +556,8 @@ def ramp_steps(zf: np.ndarray, valid: np.ndarray, step_m: float, noise_k: float,
                 level = ok[a_lo] & ok[a_hi] & (np.abs(beyond) > np.float32(thr_k))
                 keep = inside & level & (beyond * rise[rows, cols] > 0)
                 far[rows[~keep], cols[~keep]] = False
-            # mark the two ends and the ramp between them: i .. i + k
-            start = np.zeros(valid.shape, np.uint8)
-            cut(start, 0, n - k)[...] = far
-            kernel = np.ones((1, k + 1) if axis == 1 else (k + 1, 1), np.uint8)
-            anchor = (k, 0) if axis == 1 else (0, k)  # the kernel's far end: start .. start + k
-            cv2.bitwise_or(out, cv2.dilate(start, kernel, anchor=anchor, borderType=cv2.BORDER_CONSTANT,
-                                           borderValue=0), dst=out)
-    return out.astype(bool) & valid
+            mark_spans(out, far, k, axis)
+    return out & valid
 
 
 def dense_dropouts(z: np.ndarray, valid: np.ndarray, window_px: int, min_valid_frac: float,
