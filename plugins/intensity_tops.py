@@ -44,6 +44,11 @@ _EDGE_BAND = (0.85, 1.2)  # inner disc and outer band edge of the rim test, in r
 _CONFIRMED = 0.2  # a circle whose disc is this much absorbed product-top pixels needs no rim contrast
 _FRAGMENT_MAX = 0.6  # ... and covering at most this share of the circle's disc (a piece, not a whole top)
 _CONCENTRIC = 0.35  # a known circle centred within this many radii of a new one is the same product's top
+_ALT_MIN_RADIUS_PX = 7  # HOUGH_GRADIENT_ALT finds few circles of a smaller radius (a lone 4-6 px disc of
+# contrast 30-100 on a blurred 8-bit image: none; 7 px: found): there, classic Hough proposes and the rim decides
+_SMALL_MIN_AGREEMENT = 0.95  # the small band's rim_agreement: a cap's rim gives 0.98-1.0 (640x480 at 1.5 m),
+# texture and the gaps between carton seams and roll cores up to 0.97 (640x512 at 2.8 m), mostly below 0.9
+_SMALL_MIN_VOTES = 0.5  # share of the smallest circle's circumference whose edge pixels must vote for a centre
 _CANNY_HIGH = 300  # Canny threshold of the circle search (8-bit intensity gradient); 450 halves its time and
 # gains 0.5 point on table1 but loses 6 points on the noisier, lower-contrast RGB-D profile
 
@@ -112,13 +117,62 @@ class CircleSearch:
                 and self.min_perfectness == other.min_perfectness and np.array_equal(self.image8, other.image8))
 
     def run(self) -> np.ndarray:
-        """(K, 3) u, v, r_px of the circles found (OpenCV's ``HOUGH_GRADIENT_ALT``), image pixels."""
+        """(K, 3) u, v, r_px of the circles found, image pixels: OpenCV's ``HOUGH_GRADIENT_ALT``
+        over the whole radius range, then, below :data:`_ALT_MIN_RADIUS_PX` (where that detector
+        finds few circles or none), :func:`small_circles` that overlap none of them (tops do not
+        overlap: a small circle on a lid is its tab, print or recessed panel)."""
         r_lo, r_hi = self.radius_px
         found = cv2.HoughCircles(self.image8, cv2.HOUGH_GRADIENT_ALT, dp=1.5, minDist=2.0 * r_lo,
                                  param1=_CANNY_HIGH, param2=self.min_perfectness, minRadius=r_lo, maxRadius=r_hi)
-        if found is None:
-            return np.zeros((0, 3))
-        return np.asarray(found, np.float64).reshape(-1, 3) + np.array([*self.origin, 0.0])
+        large = np.zeros((0, 3)) if found is None else np.asarray(found, np.float64).reshape(-1, 3)
+        small = small_circles(self.image8, (r_lo, min(r_hi, _ALT_MIN_RADIUS_PX - 1)), _SMALL_MIN_AGREEMENT) \
+            if r_lo < _ALT_MIN_RADIUS_PX else np.zeros((0, 3))
+        if len(small) and len(large):
+            d = np.hypot(small[:, None, 0] - large[None, :, 0], small[:, None, 1] - large[None, :, 1])
+            small = small[~(d < large[None, :, 2] + small[:, None, 2]).any(axis=1)]
+        return np.vstack([large, small]) + np.array([*self.origin, 0.0])
+
+
+def small_circles(image8: np.ndarray, radius_px: tuple[int, int], min_agreement: float) -> np.ndarray:
+    """(K, 3) u, v, r_px of circles of ``radius_px`` (inclusive) in a blurred 8-bit image, for
+    the radii ``HOUGH_GRADIENT_ALT`` is blind to.
+
+    OpenCV's classic ``HOUGH_GRADIENT`` proposes centres whose edge pixels cover at least
+    :data:`_SMALL_MIN_VOTES` of the smallest circle's circumference (its Canny thresholds match
+    the ALT search's: Sobel gradients are a quarter of Scharr's); it has no score of how perfect
+    a circle is, so a proposal is kept when the intensity gradient across its circle points the
+    same way (disc brighter, or darker, than around it) at ``min_agreement`` of
+    :func:`plugins.circle_evidence.unit_circle`'s points, as a rim's does and texture's does not."""
+    r_lo, r_hi = radius_px
+    if r_hi < r_lo:
+        return np.zeros((0, 3))
+    votes = max(6, int(round(_SMALL_MIN_VOTES * 2.0 * np.pi * r_lo)))
+    found = cv2.HoughCircles(image8, cv2.HOUGH_GRADIENT, dp=1, minDist=2.0 * r_lo, param1=_CANNY_HIGH / 4.0,
+                             param2=votes, minRadius=r_lo, maxRadius=r_hi)
+    if found is None:
+        return np.zeros((0, 3))
+    found = np.asarray(found, np.float64).reshape(-1, 3)
+    return found[rim_agreement(image8, found) >= min_agreement]
+
+
+def rim_agreement(image: np.ndarray, circles: np.ndarray) -> np.ndarray:
+    """(K,) for each circle (u, v, r_px) how radially the intensity gradient (Scharr, bilinear)
+    crosses it at :func:`plugins.circle_evidence.unit_circle`'s points, all one way: the absolute
+    sum of the gradients' radial components over the sum of their magnitudes (1 for a disc's rim,
+    near 0 for texture or for a circle that crosses no edge)."""
+    if not len(circles):
+        return np.zeros(0)
+    img = np.asarray(image, np.float32)
+    gx = cv2.Scharr(img, cv2.CV_32F, 1, 0)
+    gy = cv2.Scharr(img, cv2.CV_32F, 0, 1)
+    cos_t, sin_t = unit_circle()
+    mx = (circles[:, 0:1] + circles[:, 2:3] * cos_t).astype(np.float32)
+    my = (circles[:, 1:2] + circles[:, 2:3] * sin_t).astype(np.float32)
+    sx = cv2.remap(gx, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    sy = cv2.remap(gy, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    magnitude = np.hypot(sx, sy).sum(axis=1)
+    radial = np.abs((sx * cos_t + sy * sin_t).sum(axis=1))
+    return np.divide(radial, magnitude, out=np.zeros(len(circles)), where=magnitude > 0)
 
 
 def circle_search(capture: Capture, searched: np.ndarray, f: float, rule: IntensityCircleRule,

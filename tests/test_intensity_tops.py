@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import scene_builder as sb
 
+import plugins.intensity_tops as it
 from framework.types import Capture, Regions
 from plugins.area_circle import AreaCircle
 from plugins.intensity_tops import CircleSearch, IntensityCircleRule, circle_search, intensity_circles, search_circles
@@ -306,3 +307,71 @@ def test_refined_centres_are_closer_to_the_caps_than_the_hough_centres():
                           for u, v in (_pixel(c.x, c.y, HEIGHT) for c in caps)]
     assert max(errors[True]) < 0.5
     assert np.mean(errors[True]) < np.mean(errors[False])
+
+
+LOW_RES = sb.camera(320, 256, 580.0)  # a consumer RGB-D camera's 640x480 optics, cropped: 4.3 mm/px at 2.5 m
+
+
+def _small_caps(cap_albedo: float, cap_r_m: float = 0.016, spacing_m: float = 0.12):
+    """A 2 x 3 pack of caps (radius 3.7 px at 2.5 m) on dark shoulders, seen by LOW_RES."""
+    shoulders = [sb.BoxTop(0.0, 0.0, 3 * spacing_m, 2 * spacing_m, HEIGHT - 0.03, albedo=0.2)]
+    caps = [sb.Disc(d.x, d.y, d.radius_m, d.height_m, albedo=cap_albedo)
+            for d in sb.pack(0.0, 0.0, 2, 3, spacing_m, cap_r_m, HEIGHT)]
+    scene = sb.Scene(boxes=shoulders, discs=caps, camera_height_m=2.8)
+    return sb.render(scene, LOW_RES, intensity_noise=0.02, seed=4), sb.label_image(scene, LOW_RES), caps
+
+
+@pytest.mark.parametrize("cap_albedo", [0.6, 0.02])  # brighter and darker than the shoulders
+def test_caps_too_small_for_the_alt_detector_are_found(cap_albedo):
+    """OpenCV's HOUGH_GRADIENT_ALT finds none of these 3.7 px caps; the small band finds every
+    one, bright or dark, at its centre and radius."""
+    cap, truth, caps = _small_caps(cap_albedo)
+    free = truth > 0
+    z = 2.8 - HEIGHT
+    r_true = 0.016 * 580.0 / z
+    search = circle_search(cap, free, 580.0, RULE)
+    alt = cv2.HoughCircles(search.image8, cv2.HOUGH_GRADIENT_ALT, dp=1.5, minDist=2.0 * search.radius_px[0],
+                           param1=it._CANNY_HIGH, param2=RULE.min_perfectness, minRadius=search.radius_px[0],
+                           maxRadius=search.radius_px[1])
+    assert alt is None  # (the detector's blind spot that the small band covers)
+    found = intensity_circles(cap, free, np.zeros_like(free), np.zeros((0, 3)), 580.0, RULE)
+    assert len(found) == 6
+    for c in caps:
+        u, v = LOW_RES.cx + c.x * 580.0 / z, LOW_RES.cy + c.y * 580.0 / z
+        best = min(found, key=lambda t: np.hypot(t[0] - u, t[1] - v))
+        assert np.hypot(best[0] - u, best[1] - v) < 1.5 and abs(best[2] - r_true) < 1.0
+
+
+def test_a_small_circle_overlapping_a_larger_one_is_dropped(monkeypatch):
+    """Tops do not overlap: a small-band circle on a lid the ALT search found (its tab, print or
+    recessed panel) is no second top."""
+    img = np.full((80, 80), 40, np.uint8)
+    cv2.circle(img, (40, 40), 14, 160, -1, lineType=cv2.LINE_AA)  # a lid ALT finds
+    cv2.circle(img, (45, 40), 4, 60, -1, lineType=cv2.LINE_AA)  # a dark tab on it
+    cv2.circle(img, (12, 12), 4, 160, -1, lineType=cv2.LINE_AA)  # a small cap on its own
+    img = cv2.GaussianBlur(img, (5, 5), 1.0)
+    found = CircleSearch(img, (0, 0), (3, 20), 0.8).run()
+    assert len(found) == 2
+    assert any(np.hypot(u - 40, v - 40) < 1.5 and r > 10 for u, v, r in found)
+    assert any(np.hypot(u - 12, v - 12) < 1.5 and r < 7 for u, v, r in found)
+    assert len(it.small_circles(img, (3, 6), it._SMALL_MIN_AGREEMENT)) == 2  # (the tab, before the overlap test)
+
+
+def test_small_band_keeps_no_circle_in_texture():
+    box = sb.BoxTop(0.0, 0.0, 0.4, 0.3, 0.3, albedo=0.5)
+    scene = sb.Scene(boxes=[box])
+    for seed in range(3):
+        cap = sb.render(scene, LOW_RES, intensity_noise=0.08, seed=seed)
+        free = sb.label_image(scene, LOW_RES) > 0
+        assert intensity_circles(cap, free, np.zeros_like(free), np.zeros((0, 3)), 580.0, RULE) == []
+
+
+def test_rim_agreement_tells_a_disc_from_noise():
+    img = np.full((60, 60), 60, np.uint8)
+    cv2.circle(img, (30, 30), 5, 140, -1, lineType=cv2.LINE_AA)
+    img = cv2.GaussianBlur(img, (5, 5), 1.0)
+    noise = cv2.GaussianBlur(np.random.default_rng(0).integers(0, 255, (60, 60)).astype(np.uint8), (5, 5), 1.0)
+    circles = np.array([[30.0, 30.0, 5.0], [30.0, 30.0, 12.0]])
+    disc, off = it.rim_agreement(img, circles)
+    assert disc > 0.95 and off < 0.8  # the rim; a circle around it crosses no edge
+    assert (it.rim_agreement(noise, np.array([[u, v, 5.0] for u in (15, 30, 45) for v in (15, 30, 45)])) < 0.8).all()
