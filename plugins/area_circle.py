@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import NamedTuple
 
@@ -222,6 +223,12 @@ class AreaCircle(Stage):
         support_level_span_m: float = Field(default=0.2, ge=0.0, le=5.0)
         """Everything up to this height above the ground is support: pallets are 0.1-0.17 m
         high (EUR 0.144 m) and no item top lies within a few centimetres of the deck."""
+        support_span_spares_tops: bool = True
+        """... except product-top-sized regions outlined by a circle whose border drops below them
+        (:func:`tops_in_span`): can lids on a deck seen without the floor (a close view)."""
+        span_top_max_higher_frac: float = Field(default=0.1, ge=0.0, le=1.0)
+        """... and whose border ring is higher on at most this fraction (lids in a close view: at
+        most 2%; the deck seen between cans on it: 15-46%, on 640x512 at 2.8 m)."""
         ground_min_area_m2: float = Field(default=0.05, gt=0.0, le=100.0)
         """Smallest horizontal region that can be the ground (floor) the pallet stands on."""
         ground_max_lower_frac: float = Field(default=0.05, ge=0.0, le=1.0)
@@ -266,6 +273,21 @@ class AreaCircle(Stage):
         mask, filled, a0, b0 = _filled_crop(regions, int(regions.ids[i]), max(3, int(np.ceil(tol)) + 2))
         discs = touching_discs(mask, filled, self._radius_px(z, f), tol, DiscRule())
         return None if discs is None else discs + np.array([a0, b0, 0.0])
+
+    def _is_product_circle(self, capture: Capture, regions: Regions, f: float, i: int) -> bool:
+        """Whether region ``i`` (a position) is outlined by a circle of product-top radius at its
+        depth (:func:`find_circle`, across dropouts with ``circle_dropouts``) that holds at least
+        ``circle_min_region_share`` of it (not the end of a strip)."""
+        p = self.params
+        z = float(regions.centroid[i, 2])
+        if not np.isfinite(z) or z <= 0:
+            return False
+        rid, rng, tol_px = int(regions.ids[i]), self._radius_px(z, f), self._edge_tol_px(regions, i, f)
+        circ = find_circle(regions, rid, rng, tol_px, p.circle_min_edge_support, p.circle_min_coverage)
+        if circ is None and p.circle_dropouts:
+            circ = find_circle_with_dropouts(regions, rid, capture.valid, rng, tol_px, p.circle_min_edge_support,
+                                             p.circle_min_coverage)
+        return circ is not None and circle_share(regions, rid, circ, tol_px) >= p.circle_min_region_share
 
     def _radius_px(self, z: float, f: float) -> tuple[float, float]:
         """The product-top radius range in pixels at depth ``z`` (focal length ``f`` pixels)."""
@@ -387,7 +409,8 @@ class AreaCircle(Stage):
         circles = np.full((n, 3), np.nan)
         higher, lower = border_height_fractions(capture, regions, p.support_ring_m, p.support_step_m,
                                                 p.support_min_ring_px, p.support_noise_k)
-        support = support_mask(regions, higher, lower, p, capture.points, capture.outside_ground)
+        support = support_mask(regions, higher, lower, p, capture.points, capture.outside_ground,
+                               functools.partial(self._is_product_circle, capture, regions, f))
         # the intensity search needs only the support: it starts before anything else is decided
         window = load_window(regions, support) if p.intensity_circles and n else None
         search = self._start_intensity_search(capture, regions, support, f, window) \
@@ -1005,7 +1028,8 @@ def lowest_dense_level(heights: np.ndarray, tol_m: float, min_frac: float) -> fl
 
 
 def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: AreaCircle.Params,
-                 points: np.ndarray | None = None, outside: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+                 points: np.ndarray | None = None, outside: tuple[np.ndarray, float] | None = None,
+                 is_circle: Callable[[int], bool] | None = None) -> np.ndarray:
     """Which regions are support (see the module docstring): everything within
     ``support_level_span_m`` of the ground (floor, pallet deck and blocks, stray returns on
     them) when the ground is seen; regions overlooked along most of their border in any case.
@@ -1017,6 +1041,8 @@ def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: Are
     points : optional (H, W, 3) point cloud; a strided sample of it checks that nothing much is
         below the ground (:func:`ground_height`).
     outside : the floor outside a work-area crop, which votes for the scene's up.
+    is_circle : with ``support_span_spares_tops``, whether region ``i`` (a position) is outlined
+        by a circle of product-top radius; :func:`tops_in_span` candidates that are stay off support.
 
     Returns
     -------
@@ -1036,7 +1062,30 @@ def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: Are
     ground = ground_height(heights, regions.area_m2, horizontal, lower, p, point_heights)
     if ground is None:
         return by_border
-    return by_border | (np.nan_to_num(heights - ground, nan=np.inf) <= p.support_level_span_m)
+    above = np.nan_to_num(heights - ground, nan=np.inf)
+    in_span = above <= p.support_level_span_m
+    if p.support_span_spares_tops and is_circle is not None:
+        for i in np.flatnonzero(tops_in_span(heights, regions.area_m2, higher, lower, above, in_span, p)):
+            in_span[i] = not is_circle(int(i))
+    return by_border | in_span
+
+
+def tops_in_span(heights: np.ndarray, area: np.ndarray, higher: np.ndarray, lower: np.ndarray,
+                 above: np.ndarray, in_span: np.ndarray, p: AreaCircle.Params) -> np.ndarray:
+    """(N,) bool: regions in the support span that may be product tops standing on the ground:
+    smaller than a box, at least ``support_level_tol_m`` above the ground, with their border
+    dropping below them (``product_min_lower_frac``) and almost nowhere higher
+    (``span_top_max_higher_frac``); :func:`support_mask` keeps those outlined by a circle off
+    support.
+
+    The span sweeps up the pallet when the ground is the floor. In a close view that shows no
+    floor the ground is the pallet's deck, and the lids of cans standing on it lie within the
+    span with nothing higher around them. The deck seen in the gaps between items on it (its
+    pieces can be round) is overlooked by those items.
+    """
+    stands_out = np.nan_to_num(lower, nan=0.0) >= p.product_min_lower_frac
+    overlooked = np.nan_to_num(higher, nan=1.0) > p.span_top_max_higher_frac
+    return in_span & (area < p.box_min_area_m2) & (above > p.support_level_tol_m) & stands_out & ~overlooked
 
 
 def _filled_crop(regions: Regions, rid: int, pad: int) -> tuple[np.ndarray, np.ndarray, int, int]:

@@ -659,3 +659,37 @@ def test_sloped_fragments_seen_precisely_stay_noise():
     assert _tops(cap, regions, lids, 2.0) == 0
     cap, regions, lids = sb.lids_and_a_carton(0.0005, 0.0, 0)
     assert _tops(cap, regions, lids, 2.0) == 6  # level ones, the same sensor
+
+
+def test_can_lids_on_a_deck_seen_without_the_floor_are_not_support():
+    """A close view (1280x720-like optics at 0.7 m) shows a pallet deck and a 2 x 3 pack of cans
+    11.5 cm tall standing on it, but no floor: the deck is the ground, and the support span (0.2 m,
+    the pallet's height when the ground is the floor) holds the lids. They stand off every
+    support level with their borders dropping, so they stay product tops; a deck board end at
+    the deck's level, the deck itself and a round piece between two walls that overlook it
+    stay support."""
+    cam = sb.camera(800, 480, 1000.0)  # 0.7 mm/px at 0.7 m; 0.56 x 0.34 m of deck
+    deck = sb.BoxTop(0.0, 0.0, 0.8, 0.6, 0.2, albedo=0.45)
+    board_end = sb.BoxTop(-0.2, -0.1, 0.03, 0.02, 0.205, albedo=0.45)  # (5 mm off the deck, a level)
+    walls = [sb.BoxTop(-0.04, -0.07, 0.04, 0.1, 0.45), sb.BoxTop(0.04, -0.07, 0.04, 0.1, 0.45)]
+    lids = [sb.Disc(d.x, d.y, d.radius_m, d.height_m, albedo=0.6)
+            for d in sb.pack(0.0, 0.07, 2, 3, 0.07, 0.033, 0.315)]
+    between = sb.Disc(0.0, -0.07, 0.02, 0.26, albedo=0.45)  # round, overlooked by the walls beside it
+    scene = sb.Scene(boxes=[deck, board_end, *walls], discs=[*lids, between], camera_height_m=0.9)
+    cap = sb.render(scene, cam)
+    truth = sb.label_image(scene, cam)
+    regions = Regions.from_labels(truth, cap)
+    lid_ids = [k for k in map(int, regions.ids) if 5 <= k <= 10]
+    assert len(lid_ids) == 6
+
+    def labels(**kw):
+        return dict(zip(map(int, regions.ids), AreaCircle(AreaCircle.Params(**kw)).classify(cap, regions).labels,
+                        strict=False))
+
+    spared = labels()
+    assert [spared[k] for k in lid_ids] == ["product_top"] * 6
+    assert spared[1] == "support" and spared[2] == "support"  # the deck, the board end at its level
+    assert spared[11] == "support"  # (the walls beside it overlook it: the deck seen between items)
+    assert labels(span_top_max_higher_frac=1.0)[11] == "product_top"
+    swept = labels(support_span_spares_tops=False)
+    assert [swept[k] for k in lid_ids] == ["support"] * 6  # (the rule's absence: the pack is lost)
