@@ -58,6 +58,9 @@ classifier:
                                  # of consumer-stereo noise looks tilted by tens of degrees
     drop_tops_below_tops: true   # beyond the paper: a "top" whose circle encloses a top 2 cm higher (a bottle's
                                  # shoulder ring around its cap) is a lower part of that product: noise
+    support_span_spares_tops: true # beyond the paper: within the pallet height of the ground, a round top standing
+                                 # out, overlooked by nothing and off every level of pieces is no support (lids on
+                                 # a deck seen without the floor, 0.7 m away)
 
 routes:
   box:

@@ -229,6 +229,9 @@ class AreaCircle(Stage):
         span_top_max_higher_frac: float = Field(default=0.1, ge=0.0, le=1.0)
         """... and whose border ring is higher on at most this fraction (lids in a close view: at
         most 2%; the deck seen between cans on it: 15-46%, on 640x512 at 2.8 m)."""
+        span_top_min_circle_share: float = Field(default=0.7, ge=0.0, le=1.0)
+        """... and whose circle holds at least this share of its pixels (a disc: all; a square: 79%;
+        a piece of a deck board 35 x 22 mm: 49%)."""
         ground_min_area_m2: float = Field(default=0.05, gt=0.0, le=100.0)
         """Smallest horizontal region that can be the ground (floor) the pallet stands on."""
         ground_max_lower_frac: float = Field(default=0.05, ge=0.0, le=1.0)
@@ -277,7 +280,7 @@ class AreaCircle(Stage):
     def _is_product_circle(self, capture: Capture, regions: Regions, f: float, i: int) -> bool:
         """Whether region ``i`` (a position) is outlined by a circle of product-top radius at its
         depth (:func:`find_circle`, across dropouts with ``circle_dropouts``) that holds at least
-        ``circle_min_region_share`` of it (not the end of a strip)."""
+        ``span_top_min_circle_share`` of its pixels (not the end of a strip)."""
         p = self.params
         z = float(regions.centroid[i, 2])
         if not np.isfinite(z) or z <= 0:
@@ -287,7 +290,7 @@ class AreaCircle(Stage):
         if circ is None and p.circle_dropouts:
             circ = find_circle_with_dropouts(regions, rid, capture.valid, rng, tol_px, p.circle_min_edge_support,
                                              p.circle_min_coverage)
-        return circ is not None and circle_share(regions, rid, circ, tol_px) >= p.circle_min_region_share
+        return circ is not None and circle_share(regions, rid, circ, tol_px) >= p.span_top_min_circle_share
 
     def _radius_px(self, z: float, f: float) -> tuple[float, float]:
         """The product-top radius range in pixels at depth ``z`` (focal length ``f`` pixels)."""
@@ -1065,23 +1068,31 @@ def support_mask(regions: Regions, higher: np.ndarray, lower: np.ndarray, p: Are
     above = np.nan_to_num(heights - ground, nan=np.inf)
     in_span = above <= p.support_level_span_m
     if p.support_span_spares_tops and is_circle is not None:
-        for i in np.flatnonzero(tops_in_span(heights, regions.area_m2, higher, lower, above, in_span, p)):
-            in_span[i] = not is_circle(int(i))
+        cand = np.flatnonzero(tops_in_span(regions.area_m2, higher, lower, above, in_span, p))
+        tops = cand[[is_circle(int(i)) for i in cand]] if cand.size else cand
+        if tops.size:  # ... unless at a support level: the deck seen in pieces (grain cuts round ones)
+            level = in_span & horizontal
+            level[tops] = False
+            near = np.abs(heights[tops, None] - heights[None, level]) <= p.support_level_tol_m
+            at_level = near.astype(np.float64) @ regions.area_m2[level] >= p.ground_min_area_m2
+            in_span[tops[~at_level]] = False
     return by_border | in_span
 
 
-def tops_in_span(heights: np.ndarray, area: np.ndarray, higher: np.ndarray, lower: np.ndarray,
-                 above: np.ndarray, in_span: np.ndarray, p: AreaCircle.Params) -> np.ndarray:
+def tops_in_span(area: np.ndarray, higher: np.ndarray, lower: np.ndarray, above: np.ndarray,
+                 in_span: np.ndarray, p: AreaCircle.Params) -> np.ndarray:
     """(N,) bool: regions in the support span that may be product tops standing on the ground:
-    smaller than a box, at least ``support_level_tol_m`` above the ground, with their border
+    smaller than a box, farther than ``support_level_tol_m`` above the ground, with their border
     dropping below them (``product_min_lower_frac``) and almost nowhere higher
-    (``span_top_max_higher_frac``); :func:`support_mask` keeps those outlined by a circle off
-    support.
+    (``span_top_max_higher_frac``). :func:`support_mask` keeps those outlined by a circle off
+    support unless they lie at a support level: within ``support_level_tol_m`` of the height of
+    at least ``ground_min_area_m2`` of the other horizontal regions in the span.
 
     The span sweeps up the pallet when the ground is the floor. In a close view that shows no
     floor the ground is the pallet's deck, and the lids of cans standing on it lie within the
-    span with nothing higher around them. The deck seen in the gaps between items on it (its
-    pieces can be round) is overlooked by those items.
+    span with nothing higher around them and little else at their height. The pallet's deck
+    seen in pieces (wood grain can cut round ones) is a level of many pieces; the deck seen in
+    the gaps between items on it is overlooked by those items.
     """
     stands_out = np.nan_to_num(lower, nan=0.0) >= p.product_min_lower_frac
     overlooked = np.nan_to_num(higher, nan=1.0) > p.span_top_max_higher_frac

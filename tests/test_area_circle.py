@@ -4,17 +4,21 @@ refinement and merging, and its params."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
 import scene_builder as sb
 from pydantic import ValidationError
 
+from framework.config import load_config
 from framework.types import Capture, Regions
 from plugins.area_circle import AreaCircle, circle_share, fit_circle_lsq
 from plugins.watershed_edges import WatershedEdges
 
 CAM = sb.camera(560, 440, 2000.0)  # 1.4 mm/px at 2.8 m; 0.78 x 0.62 m of floor
+DEFAULT_CONFIG = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
 
 BOARDS = [sb.BoxTop(-0.25, 0.0, 0.1, 0.6, 0.144, albedo=0.45),
           sb.BoxTop(0.05, 0.0, 0.1, 0.6, 0.144, albedo=0.45)]
@@ -693,3 +697,25 @@ def test_can_lids_on_a_deck_seen_without_the_floor_are_not_support():
     assert labels(span_top_max_higher_frac=1.0)[11] == "product_top"
     swept = labels(support_span_spares_tops=False)
     assert [swept[k] for k in lid_ids] == ["support"] * 6  # (the rule's absence: the pack is lost)
+
+
+@pytest.mark.parametrize("n_strips, label", [(57, "support"), (0, "product_top")])
+def test_round_pieces_at_a_level_of_many_pieces_stay_support(n_strips, label):
+    """Seven round pieces standing 6 cm off the ground. Among 57 oblong ones at their height (the
+    pallet's deck seen in pieces, which wood grain sometimes cuts round: 0.057 m2 at one level)
+    they stay support; alone they are the lids of a few cans on a deck seen without floor, and
+    are spared."""
+    cam = sb.camera(800, 480, 1000.0)
+    deck = sb.BoxTop(0.0, 0.0, 0.8, 0.6, 0.2, albedo=0.45)
+    grid = [(x, y) for y in np.arange(-0.14, 0.141, 0.04) for x in np.arange(-0.21, 0.2101, 0.06)]
+    discs = [sb.Disc(x, y, 0.015, 0.26, albedo=0.5) for x, y in grid[::10]]
+    strips = [sb.BoxTop(x, y, 0.05, 0.02, 0.26, albedo=0.5) for k, (x, y) in enumerate(grid) if k % 10][:n_strips]
+    assert len(discs) == 7 and len(strips) == n_strips
+    scene = sb.Scene(boxes=[deck, *strips], discs=discs, camera_height_m=0.9)
+    cap = sb.render(scene, cam)
+    regions = Regions.from_labels(sb.label_image(scene, cam), cap)
+    params = load_config(DEFAULT_CONFIG).config.classifier.params  # (its circle tolerances)
+    by_id = dict(zip(map(int, regions.ids), AreaCircle(AreaCircle.Params(**params)).classify(cap, regions).labels,
+                     strict=False))
+    assert by_id[1] == "support"
+    assert [by_id[k] for k in range(2 + n_strips, 9 + n_strips)] == [label] * 7
