@@ -34,7 +34,7 @@ _MIN_CONSISTENT = 0.8
 """Fraction of the crossing edges that must be longer than the other edges' median."""
 _MEDIAN_SE = 1.2533
 """Standard error of a median relative to a mean's (sqrt(pi / 2)), for normal noise."""
-_MIN_SIGMA_M = 0.0005
+MIN_EDGE_SIGMA_M = 0.0005
 """Floor of the per-edge noise estimate (centroid jitter), metres."""
 
 
@@ -71,9 +71,9 @@ def rows_along(t: np.ndarray, spacing: float) -> np.ndarray:
     return rows
 
 
-def _spread(values: np.ndarray, ref: float) -> float:
-    """Robust standard deviation of ``values`` about ``ref`` (1.4826 MAD), at least ``_MIN_SIGMA_M``."""
-    return max(MAD_TO_SIGMA * float(np.median(np.abs(values - ref))), _MIN_SIGMA_M)
+def _spread(values: np.ndarray, ref: float, floor_m: float = MIN_EDGE_SIGMA_M) -> float:
+    """Robust standard deviation of ``values`` about ``ref`` (1.4826 MAD), at least ``floor_m``."""
+    return max(MAD_TO_SIGMA * float(np.median(np.abs(values - ref))), floor_m)
 
 
 def _masked_medians(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -82,15 +82,16 @@ def _masked_medians(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return sorted_row_medians(np.sort(np.where(mask, values, np.inf), axis=1), mask.sum(axis=1))
 
 
-def _excess_rows(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def _excess_rows(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: float, minimum: float,
+                 min_sigma_m: float = MIN_EDGE_SIGMA_M) -> tuple[np.ndarray, np.ndarray]:
     """Per row of the (R, E) bool masks ``cross`` and ``other`` (each row with at least one
     crossing and one other edge): the median excess of ``values[cross]`` over ``values[other]``
     (0 unless nearly all crossing edges agree in sign), and the excess it needs: at least
-    ``minimum`` and ``z`` standard errors of the difference of the two medians."""
+    ``minimum`` and ``z`` standard errors of the difference of the two medians, with the per-edge
+    noise at least ``min_sigma_m``."""
     ref = _masked_medians(values, other)
     spread = MAD_TO_SIGMA * _masked_medians(np.abs(values[None, :] - ref[:, None]), other)
-    sigma = np.maximum(spread, _MIN_SIGMA_M)
+    sigma = np.maximum(spread, min_sigma_m)
     excess = _masked_medians(values, cross) - ref  # the median: one noisy edge is no gap
     n_c, n_o = cross.sum(axis=1), other.sum(axis=1)
     agree = (np.sign(values[None, :] - ref[:, None]) == np.sign(excess)[:, None]) & cross
@@ -100,7 +101,7 @@ def _excess_rows(values: np.ndarray, cross: np.ndarray, other: np.ndarray, z: fl
 
 
 def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, min_part: int,
-                 min_shift_m: float | None = None) -> np.ndarray | None:
+                 min_shift_m: float | None = None, min_sigma_m: float = MIN_EDGE_SIGMA_M) -> np.ndarray | None:
     """Bool side per node of the strongest row-gap cut of one pack, or None when no boundary
     between lattice rows passes the test (see the module docstring).
 
@@ -113,6 +114,7 @@ def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, 
     min_part : nodes each side needs.
     min_shift_m : smallest median sideways shift of the crossing edges (packs misaligned by
         that much); None: ``min_gap_m``.
+    min_sigma_m : floor of the per-edge noise (:func:`edge_noise` of the capture's packs).
     """
     if len(pairs) < 3 or len(xy) < 2 * min_part:
         return None
@@ -143,8 +145,8 @@ def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, 
         if not ok.any():
             continue
         cand = bounds[ok]
-        gap, need_gap = _excess_rows(a, cross[ok], other[ok], z, min_gap_m)  # packs apart along u
-        shift, need_shift = _excess_rows(b, cross[ok], other[ok], z, shift_min)  # ... or shifted sideways
+        gap, need_gap = _excess_rows(a, cross[ok], other[ok], z, min_gap_m, min_sigma_m)  # packs apart along u
+        shift, need_shift = _excess_rows(b, cross[ok], other[ok], z, shift_min, min_sigma_m)  # ... or shifted
         scores = np.maximum(gap / need_gap, np.abs(shift) / need_shift)
         for r, score in zip(cand.tolist(), scores.tolist(), strict=True):
             if score >= 1.0 and (best is None or score > best[0]):
@@ -153,7 +155,7 @@ def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, 
 
 
 def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, min_part: int,
-                    min_shift_m: float) -> np.ndarray | None:
+                    min_shift_m: float, min_sigma_m: float = MIN_EDGE_SIGMA_M) -> np.ndarray | None:
     """Bool side per node of the strongest bridge cut of one pack, or None.
 
     A bridge is an edge whose removal disconnects the pack. Two packs misaligned by a fraction
@@ -166,7 +168,7 @@ def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: floa
 
     Parameters
     ----------
-    xy, pairs, min_gap_m, z, min_part : as in :func:`best_row_cut`.
+    xy, pairs, min_gap_m, z, min_part, min_sigma_m : as in :func:`best_row_cut`.
     min_shift_m : smallest sideways shift, metres.
     """
     import networkx as nx
@@ -193,7 +195,8 @@ def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: floa
         if other.sum() < 2:
             continue
         ref_len, ref_shift = float(np.median(length[other])), float(np.median(shift[other]))
-        sig_len, sig_shift = _spread(length[other], ref_len), _spread(shift[other], ref_shift)
+        sig_len = _spread(length[other], ref_len, min_sigma_m)
+        sig_shift = _spread(shift[other], ref_shift, min_sigma_m)
         score = max((length[k] - ref_len) / max(min_gap_m, z * sig_len),
                     (shift[k] - ref_shift) / max(min_shift_m, z * sig_shift))
         if score < 1.0 or (best is not None and score <= best[0]):
@@ -210,7 +213,7 @@ def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: floa
 
 def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float,
                   min_part: int = 2, min_shift_m: float | None = None, bridges: bool = False,
-                  bridge_min_part: int = 3) -> np.ndarray:
+                  bridge_min_part: int = 3, min_sigma_m: float = MIN_EDGE_SIGMA_M) -> np.ndarray:
     """Part index per node after cutting a pack at every row gap, recursively.
 
     Parameters
@@ -218,7 +221,7 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
     centres : (K, 3) product-top centres, metres.
     normal : (3,) unit pack plane normal.
     pairs : (E, 2) local node indices (0..K-1) of the pack's kept edges.
-    min_gap_m, z, min_part, min_shift_m : see :func:`best_row_cut`.
+    min_gap_m, z, min_part, min_shift_m, min_sigma_m : see :func:`best_row_cut`.
     bridges : also cut at bridges (:func:`best_bridge_cut`) with ``bridge_min_part`` nodes each side.
 
     Returns
@@ -236,10 +239,10 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
         local = np.full(len(centres), -1, dtype=np.int64)
         local[nodes] = np.arange(len(nodes))
         inside = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0) if len(pairs) else np.zeros(0, bool)
-        side = best_row_cut(xy[nodes], local[pairs[inside]], min_gap_m, z, min_part, min_shift_m)
+        side = best_row_cut(xy[nodes], local[pairs[inside]], min_gap_m, z, min_part, min_shift_m, min_sigma_m)
         if side is None and bridges:
             side = best_bridge_cut(xy[nodes], local[pairs[inside]], min_gap_m, z, bridge_min_part,
-                                   min_gap_m if min_shift_m is None else min_shift_m)
+                                   min_gap_m if min_shift_m is None else min_shift_m, min_sigma_m)
         if side is None:
             continue
         labels[nodes[side]] = next_label
@@ -247,3 +250,27 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
         todo.extend([nodes[side], nodes[~side]])
     _, labels = np.unique(labels, return_inverse=True)
     return labels.astype(np.int64)
+
+
+def edge_noise(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """(2 E,) deviations of one pack's edges from its lattice, metres: each edge's length along
+    its lattice axis and its sideways shift, less the median of its axis's edges. Pooled over a
+    capture's packs, their spread is the centres' noise that one small pack's few edges
+    understate (three edges of a 2 x 2 pack can agree by chance to a millimetre under 5 mm noise)."""
+    if len(pairs) < 3:
+        return np.zeros(0)
+    e1, e2 = plane_axes(normal)
+    c = centres - centres.mean(axis=0)
+    xy = np.stack([c @ e1, c @ e2], axis=1)
+    vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
+    theta = lattice_angle(vec)
+    a, b = vec @ np.array([np.cos(theta), np.sin(theta)]), vec @ np.array([-np.sin(theta), np.cos(theta)])
+    second = np.abs(b) > np.abs(a)
+    length = np.where(second, np.abs(b), np.abs(a))
+    shift = np.where(second, a * np.sign(b), b * np.sign(a))
+    out = []
+    for axis in (False, True):
+        on = second == axis
+        if on.sum() >= 2:
+            out += [length[on] - np.median(length[on]), shift[on] - np.median(shift[on])]
+    return np.concatenate(out) if out else np.zeros(0)

@@ -79,7 +79,7 @@ from framework.robust import MAD_TO_SIGMA
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
 from plugins.film_valleys import MIN_BINS, film_valley_split, joint_drops, off_products
-from plugins.pack_rows import plane_axes, row_gap_split
+from plugins.pack_rows import MIN_EDGE_SIGMA_M, edge_noise, plane_axes, row_gap_split
 
 _MAJOR_FAMILY = 0.2
 """A direction family needs this fraction of a component's edges for its own median;
@@ -89,6 +89,8 @@ _MIN_FAMILY_EDGES = 2
 with fewer than three, they must not share a top)."""
 _MAX_INTERLOPERS = 8
 """Most tops ``drop_interlopers`` sets aside in one layer (each costs one more linking pass)."""
+_POOL_MIN_EDGES = 6
+"""Fewest edges over the capture's packs for their pooled noise to count (``row_gap_pooled_noise``)."""
 
 
 # -- numeric helpers ---------------------------------------------------------------------------
@@ -479,6 +481,9 @@ class SurfaceGraphGrouper(Stage):
         misaligned so that only one pair of their products touch (:func:`plugins.pack_rows.best_bridge_cut`)."""
         row_gap_z: float = Field(default=4.0, ge=0.0, le=100.0)
         """``row_gap_split``: required excess in standard errors of the pack's own edge noise."""
+        row_gap_pooled_noise: bool = False
+        """``row_gap_split``: a pack's edge noise is at least that of all the capture's packs pooled
+        (a small pack's few edges understate a noisy sensor's centre noise; :func:`plugins.pack_rows.edge_noise`)."""
 
     params: Params
 
@@ -745,6 +750,7 @@ class SurfaceGraphGrouper(Stage):
         if not p.row_gap_split:
             return splits
         out: list[PackSplit] = []
+        min_sigma = self._pooled_edge_noise(splits, centres, pairs, plane_n)
         for split in splits:
             if split.edges.size < 3:
                 out.append(split)
@@ -756,9 +762,29 @@ class SurfaceGraphGrouper(Stage):
                 min_gap = max(min_gap, p.row_gap_min_px * float(np.median(centres[split.nodes, 2])) / focal_px)
             parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], min_gap,
                                   p.row_gap_z, min_shift_m=p.row_shift_min_m, bridges=p.bridge_split,
-                                  bridge_min_part=max(2, p.min_pack_products))
+                                  bridge_min_part=max(2, p.min_pack_products), min_sigma_m=min_sigma)
             out.extend(split_by_parts(split, parts, local[pairs[split.edges]]))
         return out
+
+    def _pooled_edge_noise(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
+                           plane_n: np.ndarray) -> float:
+        """The floor of a pack's edge noise for its row-gap test (``row_gap_pooled_noise``): the
+        robust spread of every pack's edge deviations from its lattice (:func:`edge_noise`),
+        pooled over the capture's packs, once there are ``_POOL_MIN_EDGES`` of them; else the
+        fixed floor."""
+        if not self.params.row_gap_pooled_noise:
+            return MIN_EDGE_SIGMA_M
+        devs = []
+        for split in splits:
+            if split.edges.size < 3:
+                continue
+            local = np.full(len(centres), -1, dtype=np.int64)
+            local[split.nodes] = np.arange(len(split.nodes))
+            devs.append(edge_noise(centres[split.nodes], plane_n, local[pairs[split.edges]]))
+        dev = np.concatenate(devs) if devs else np.zeros(0)
+        if dev.size < 2 * _POOL_MIN_EDGES:
+            return MIN_EDGE_SIGMA_M
+        return max(MAD_TO_SIGMA * float(np.median(np.abs(dev))), MIN_EDGE_SIGMA_M)
 
     def split_film_valleys(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
                            plane_n: np.ndarray, capture: Capture, regions: Regions, ids: np.ndarray,

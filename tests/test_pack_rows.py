@@ -161,3 +161,50 @@ def test_row_gap_floor_in_pixels_holds_a_sub_pixel_gap_at_coarse_pixels_only():
     assert [len(g.region_ids) for g in coarse.groups] == [24]
     fine = grouper.group(*_two_packs_3_5mm_apart(2000.0))
     assert sorted(len(g.region_ids) for g in fine.groups) == [12, 12]
+
+
+def test_edge_noise_is_zero_on_a_lattice_and_measures_jitter():
+    from framework.robust import MAD_TO_SIGMA
+    from plugins.pack_rows import edge_noise
+
+    c = grid(0.0, 3, 4, CAN_S)
+    assert np.allclose(edge_noise(c, UP, lattice_edges(c, CAN_S)), 0.0, atol=1e-12)
+    devs = [edge_noise(j, UP, lattice_edges(j, CAN_S))
+            for j in (jitter(grid(0.0, 6, 8, CAN_S), 0.003, seed) for seed in range(4))]
+    sigma = MAD_TO_SIGMA * float(np.median(np.abs(np.concatenate(devs))))
+    assert 0.003 * np.sqrt(2) * 0.8 < sigma < 0.003 * np.sqrt(2) * 1.2  # an edge: two centres' jitter
+
+
+def test_a_small_pack_whose_few_edges_agree_by_chance_is_cut_only_with_its_own_noise():
+    """A 2 x 4 pack under 3 mm centre jitter: its three 'other' edges happen to agree to a
+    millimetre while the two crossing the middle are shifted 6 mm sideways, which its own
+    noise (MAD of three values) calls a misalignment of two packs. With the noise floor of all
+    the capture's packs pooled (4 mm per edge) it stays one pack."""
+    c = grid(0.0, 2, 4, CAN_S)
+    c[[2, 3, 6, 7], 1] += 0.006  # the right half shifted 6 mm along the boundary
+    pairs = lattice_edges(c, CAN_S)
+    assert row_gap_split(c, UP, pairs, 0.005, 4.0, min_shift_m=0.005).max() == 1  # cut, fixed floor
+    assert row_gap_split(c, UP, pairs, 0.005, 4.0, min_shift_m=0.005, min_sigma_m=0.004).max() == 0
+
+
+def test_split_rows_pools_the_noise_of_every_pack_in_the_capture():
+    """The small pack of the test above beside three large 6 x 8 packs with the same 3 mm jitter:
+    pooled, their edges set the floor and the small pack is not cut; without pooling it is."""
+    from plugins.surface_graph import PackSplit
+
+    small = grid(0.0, 2, 4, CAN_S)
+    small[[2, 3, 6, 7], 1] += 0.006
+    big = [jitter(grid(1.0 + 0.6 * k, 6, 8, CAN_S), 0.003, seed=k) for k in range(3)]
+    centres = np.concatenate([small, *big])
+    pairs = lattice_edges(centres, CAN_S)
+    comp = np.concatenate([[0] * 8] + [[k + 1] * 48 for k in range(3)])
+    splits = [PackSplit(np.flatnonzero(comp == k), np.flatnonzero(comp[pairs[:, 0]] == k), CAN_S, 0.004)
+              for k in range(4)]
+
+    def parts(pooled: bool) -> int:
+        g = SurfaceGraphGrouper(SurfaceGraphGrouper.Params(row_gap_split=True, row_gap_min_m=0.005,
+                                                           row_shift_min_m=0.005, row_gap_pooled_noise=pooled))
+        out = g.split_rows(splits, centres, pairs, UP)
+        return sum(1 for s in out if set(s.nodes.tolist()) <= set(range(8)))
+
+    assert parts(False) == 2 and parts(True) == 1
