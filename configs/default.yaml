@@ -102,7 +102,7 @@ routes:
                                  # longer (a gap of a few mm between packs, inside the 5% / 4 mm tolerance)
         row_gap_z: 3.0           # ... by 3 standard errors of the pack's own edge noise (plugin default 4)
         row_gap_min_px: 2.0      # ... and at least 2 pixels wide at the pack's depth (coarse pixels: 640x512)
-        row_gap_pooled_noise: true # ... with each pack's edge noise at least that of all the capture's packs pooled
+        row_gap_pooled_noise: true # ... with each pack's edge noise at least that of the packs linked with it pooled
                                  # (three edges of a small pack can agree by chance under a noisy sensor's jitter)
         bridge_split: true       # ... and at a lone edge between two parts, shifted or lengthened (packs misaligned)
         centres_on_plane: true   # beyond the paper: on a noisy sensor (tops scattering > 3 mm about their

@@ -114,7 +114,7 @@ def best_row_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: float, 
     min_part : nodes each side needs.
     min_shift_m : smallest median sideways shift of the crossing edges (packs misaligned by
         that much); None: ``min_gap_m``.
-    min_sigma_m : floor of the per-edge noise (:func:`edge_noise` of the capture's packs).
+    min_sigma_m : floor of the per-edge noise (:func:`edge_noise` of the packs linked with it).
     """
     if len(pairs) < 3 or len(xy) < 2 * min_part:
         return None
@@ -255,7 +255,7 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
 def edge_noise(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """(2 E,) deviations of one pack's edges from its lattice, metres: each edge's length along
     its lattice axis and its sideways shift, less the median of its axis's edges. Pooled over a
-    capture's packs, their spread is the centres' noise that one small pack's few edges
+    the packs of a surface-graph component, their spread is the centres' noise that one small pack's few edges
     understate (three edges of a 2 x 2 pack can agree by chance to a millimetre under 5 mm noise)."""
     if len(pairs) < 3:
         return np.zeros(0)

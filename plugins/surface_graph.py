@@ -90,7 +90,7 @@ with fewer than three, they must not share a top)."""
 _MAX_INTERLOPERS = 8
 """Most tops ``drop_interlopers`` sets aside in one layer (each costs one more linking pass)."""
 _POOL_MIN_EDGES = 6
-"""Fewest edges over the capture's packs for their pooled noise to count (``row_gap_pooled_noise``)."""
+"""Fewest edges over a component's packs for their pooled noise to count (``row_gap_pooled_noise``)."""
 
 
 # -- numeric helpers ---------------------------------------------------------------------------
@@ -482,7 +482,8 @@ class SurfaceGraphGrouper(Stage):
         row_gap_z: float = Field(default=4.0, ge=0.0, le=100.0)
         """``row_gap_split``: required excess in standard errors of the pack's own edge noise."""
         row_gap_pooled_noise: bool = False
-        """``row_gap_split``: a pack's edge noise is at least that of all the capture's packs pooled
+        """``row_gap_split``: a pack's edge noise is at least that of the packs the median cut made of its
+        component (the packs linked with it) pooled
         (a small pack's few edges understate a noisy sensor's centre noise; :func:`plugins.pack_rows.edge_noise`)."""
 
     params: Params
@@ -769,9 +770,11 @@ class SurfaceGraphGrouper(Stage):
     def _pooled_edge_noise(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
                            plane_n: np.ndarray) -> float:
         """The floor of a pack's edge noise for its row-gap test (``row_gap_pooled_noise``): the
-        robust spread of every pack's edge deviations from its lattice (:func:`edge_noise`),
-        pooled over the capture's packs, once there are ``_POOL_MIN_EDGES`` of them; else the
-        fixed floor."""
+        robust spread of the edge deviations from their pack's lattice (:func:`edge_noise`),
+        pooled over ``splits`` (the packs the median cut made of one component), once there are
+        ``_POOL_MIN_EDGES`` edges; else the fixed floor. Pooled over the whole layer instead
+        (measured on every set): 2 items fewer and 4 more false positives on 12-bit, one more
+        false positive on ideal, one item more on mixed."""
         if not self.params.row_gap_pooled_noise:
             return MIN_EDGE_SIGMA_M
         devs = []

@@ -179,7 +179,7 @@ def test_a_small_pack_whose_few_edges_agree_by_chance_is_cut_only_with_its_own_n
     """A 2 x 4 pack under 3 mm centre jitter: its three 'other' edges happen to agree to a
     millimetre while the two crossing the middle are shifted 6 mm sideways, which its own
     noise (MAD of three values) calls a misalignment of two packs. With the noise floor of all
-    the capture's packs pooled (4 mm per edge) it stays one pack."""
+    the packs linked with it pooled (4 mm per edge) it stays one pack."""
     c = grid(0.0, 2, 4, CAN_S)
     c[[2, 3, 6, 7], 1] += 0.006  # the right half shifted 6 mm along the boundary
     pairs = lattice_edges(c, CAN_S)
@@ -187,9 +187,10 @@ def test_a_small_pack_whose_few_edges_agree_by_chance_is_cut_only_with_its_own_n
     assert row_gap_split(c, UP, pairs, 0.005, 4.0, min_shift_m=0.005, min_sigma_m=0.004).max() == 0
 
 
-def test_split_rows_pools_the_noise_of_every_pack_in_the_capture():
-    """The small pack of the test above beside three large 6 x 8 packs with the same 3 mm jitter:
-    pooled, their edges set the floor and the small pack is not cut; without pooling it is."""
+def test_split_rows_pools_the_noise_of_the_packs_it_is_given():
+    """The small pack of the test above beside three large 6 x 8 packs with the same 3 mm jitter, as
+    the median cut leaves one component's packs: pooled, their edges set the floor and the small
+    pack is not cut; without pooling it is."""
     from plugins.surface_graph import PackSplit
 
     small = grid(0.0, 2, 4, CAN_S)
