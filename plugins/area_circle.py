@@ -123,6 +123,11 @@ class AreaCircle(Stage):
         intensity_min_contrast: float = Field(default=0.05, ge=0.0, le=1.0)
         """``intensity_circles``: mean intensity step between a circle's disc and the ring around it
         (intensity in [0, 1]) that makes it a rim rather than texture."""
+        intensity_small_min_agreement: float = Field(default=0.95, ge=0.0, le=2.0)
+        """``intensity_circles``: how radially and one-way the intensity gradient must cross a circle
+        under 7 px radius, which OpenCV's ``HOUGH_GRADIENT_ALT`` cannot find and classic Hough
+        proposes (:func:`plugins.intensity_tops.rim_agreement`: a cap's rim 0.98-1.0, texture up to
+        0.97); above 1 no such circle is searched."""
         circle_dropouts: bool = False
         """Beyond the paper: a region without a circle that borders pixels without depth (a
         specular can lid, a dark cap) is searched again with those pixels as unknown, not as
@@ -301,7 +306,8 @@ class AreaCircle(Stage):
         return IntensityCircleRule(min_radius_m=p.circle_min_radius_m,
                                    max_radius_m=min(p.circle_max_radius_m, p.intensity_max_radius_m),
                                    min_contrast=p.intensity_min_contrast, edge_band=p.intensity_edge_band,
-                                   refine_centres=p.intensity_refine_centres)
+                                   refine_centres=p.intensity_refine_centres,
+                                   small_min_agreement=p.intensity_small_min_agreement)
 
     def _start_intensity_search(self, capture: Capture, regions: Regions, support: np.ndarray,
                                 f: float, roi: tuple[int, int, int, int] | None) -> Future[_EarlySearch] | None:

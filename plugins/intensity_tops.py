@@ -46,8 +46,8 @@ _FRAGMENT_MAX = 0.6  # ... and covering at most this share of the circle's disc 
 _CONCENTRIC = 0.35  # a known circle centred within this many radii of a new one is the same product's top
 _ALT_MIN_RADIUS_PX = 7  # HOUGH_GRADIENT_ALT finds few circles of a smaller radius (a lone 4-6 px disc of
 # contrast 30-100 on a blurred 8-bit image: none; 7 px: found): there, classic Hough proposes and the rim decides
-_SMALL_MIN_AGREEMENT = 0.95  # the small band's rim_agreement: a cap's rim gives 0.98-1.0 (640x480 at 1.5 m),
-# texture and the gaps between carton seams and roll cores up to 0.97 (640x512 at 2.8 m), mostly below 0.9
+_SMALL_MIN_AGREEMENT = 0.95  # the small band's rim_agreement default (``IntensityCircleRule.small_min_agreement``):
+# a cap's rim gives 0.98-1.0 (640x480 at 1.5 m), texture, carton seams and roll cores up to 0.97 (640x512 at 2.8 m)
 _SMALL_MIN_VOTES = 0.5  # share of the smallest circle's circumference whose edge pixels must vote for a centre
 _CANNY_HIGH = 300  # Canny threshold of the circle search (8-bit intensity gradient); 450 halves its time and
 # gains 0.5 point on table1 but loses 6 points on the noisier, lower-contrast RGB-D profile
@@ -69,6 +69,9 @@ class IntensityCircleRule:
     """Fraction of the disc's pixels that must have depth (and be free)."""
     refine_centres: bool = False
     """Move each accepted circle's centre to its rim's centre in the image (:func:`refined_centre`)."""
+    small_min_agreement: float = _SMALL_MIN_AGREEMENT
+    """:func:`rim_agreement` a circle under :data:`_ALT_MIN_RADIUS_PX` needs (:func:`small_circles`;
+    above 1: no such circles)."""
 
 
 def intensity_circles(capture: Capture, free: np.ndarray, taken: np.ndarray, known: np.ndarray, f: float,
@@ -111,10 +114,12 @@ class CircleSearch:
     origin: tuple[int, int]
     radius_px: tuple[int, int]
     min_perfectness: float
+    small_min_agreement: float = _SMALL_MIN_AGREEMENT
 
     def same_input(self, other: CircleSearch | None) -> bool:
         return (other is not None and self.origin == other.origin and self.radius_px == other.radius_px
-                and self.min_perfectness == other.min_perfectness and np.array_equal(self.image8, other.image8))
+                and self.min_perfectness == other.min_perfectness
+                and self.small_min_agreement == other.small_min_agreement and np.array_equal(self.image8, other.image8))
 
     def run(self) -> np.ndarray:
         """(K, 3) u, v, r_px of the circles found, image pixels: OpenCV's ``HOUGH_GRADIENT_ALT``
@@ -125,8 +130,8 @@ class CircleSearch:
         found = cv2.HoughCircles(self.image8, cv2.HOUGH_GRADIENT_ALT, dp=1.5, minDist=2.0 * r_lo,
                                  param1=_CANNY_HIGH, param2=self.min_perfectness, minRadius=r_lo, maxRadius=r_hi)
         large = np.zeros((0, 3)) if found is None else np.asarray(found, np.float64).reshape(-1, 3)
-        small = small_circles(self.image8, (r_lo, min(r_hi, _ALT_MIN_RADIUS_PX - 1)), _SMALL_MIN_AGREEMENT) \
-            if r_lo < _ALT_MIN_RADIUS_PX else np.zeros((0, 3))
+        small = small_circles(self.image8, (r_lo, min(r_hi, _ALT_MIN_RADIUS_PX - 1)), self.small_min_agreement) \
+            if r_lo < _ALT_MIN_RADIUS_PX and self.small_min_agreement <= 1.0 else np.zeros((0, 3))
         if len(small) and len(large):
             d = np.hypot(small[:, None, 0] - large[None, :, 0], small[:, None, 1] - large[None, :, 1])
             small = small[~(d < large[None, :, 2] + small[:, None, 2]).any(axis=1)]
@@ -199,7 +204,7 @@ def circle_search(capture: Capture, searched: np.ndarray, f: float, rule: Intens
     near = cv2.dilate(searched[window].astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
     image = np.where(near, capture.intensity[window], 0.0)
     image8 = cv2.GaussianBlur(np.clip(image * 255.0, 0, 255).astype(np.uint8), (5, 5), 1.0)
-    return CircleSearch(image8, (u0, v0), (r_lo, r_hi), float(rule.min_perfectness))
+    return CircleSearch(image8, (u0, v0), (r_lo, r_hi), float(rule.min_perfectness), float(rule.small_min_agreement))
 
 
 def search_circles(capture: Capture, searched: np.ndarray, f: float, rule: IntensityCircleRule,

@@ -375,3 +375,16 @@ def test_rim_agreement_tells_a_disc_from_noise():
     disc, off = it.rim_agreement(img, circles)
     assert disc > 0.95 and off < 0.8  # the rim; a circle around it crosses no edge
     assert (it.rim_agreement(noise, np.array([[u, v, 5.0] for u in (15, 30, 45) for v in (15, 30, 45)])) < 0.8).all()
+
+
+def test_small_band_is_a_param_above_one_turns_it_off():
+    import dataclasses
+
+    cap, truth, _ = _small_caps(0.6)
+    free = truth > 0
+    off = dataclasses.replace(RULE, small_min_agreement=1.5)
+    assert intensity_circles(cap, free, np.zeros_like(free), np.zeros((0, 3)), 580.0, off) == []
+    assert len(intensity_circles(cap, free, np.zeros_like(free), np.zeros((0, 3)), 580.0, RULE)) == 6
+    a, b = circle_search(cap, free, 580.0, RULE), circle_search(cap, free, 580.0, off)
+    assert not a.same_input(b)  # (an early search with the other threshold is not reused)
+    assert AreaCircle(AreaCircle.Params(intensity_small_min_agreement=1.5))._intensity_rule().small_min_agreement == 1.5
