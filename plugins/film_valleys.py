@@ -122,14 +122,14 @@ def joint_drops(xy: np.ndarray, rows: np.ndarray, gap_xy: np.ndarray, gap_h: np.
 
     Returns
     -------
-    drop : (R - 1,) median over the line's bins of :func:`line_drop` (NaN with no bin seen);
-        line ``k`` lies between rows ``k`` and ``k + 1``.
+    drop : (R - 1,) median over the line's bins of :func:`line_drop` (NaN with no bin seen, and
+        everywhere when a row index holds no product); line ``k`` lies between rows ``k`` and ``k + 1``.
     bins : (R - 1,) bins that median is taken over.
     """
     n_rows = int(rows.max()) + 1 if len(rows) else 0
     drop, bins = np.full(max(n_rows - 1, 0), np.nan), np.zeros(max(n_rows - 1, 0), dtype=np.int64)
-    if n_rows < 2:
-        return drop, bins
+    if n_rows < 2 or (np.bincount(rows, minlength=n_rows) == 0).any():
+        return drop, bins  # (a row index holding no product: no lattice to read the joints of)
     row_pos = np.array([xy[rows == r].mean(axis=0) for r in range(n_rows)])
     u = row_pos[-1] - row_pos[0] if axis is None else np.asarray(axis, dtype=np.float64).copy()
     u /= max(float(np.linalg.norm(u)), 1e-12)

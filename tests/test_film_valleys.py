@@ -295,3 +295,20 @@ def test_film_confirms_a_joint_only_beyond_the_tops_own_depth_noise():
         g = SurfaceGraphGrouper(seed=0).group(cap, regions, ids).groups[0]
         assert grouper.film_confirms(g, up, regions, drop, bins) is confirmed, scatter
         assert not grouper.film_confirms(g, up, regions, drop, np.array([1]))
+
+
+def test_joint_drops_abstain_without_a_warning_when_a_row_is_empty():
+    """Row indices 0 and 2 only (no product in row 1): no lattice, every joint NaN, and no
+    'Mean of empty slice' warning (it used to be numpy's NaN that made the cue abstain)."""
+    import warnings
+
+    xy, _ = lattice(3, 3)
+    rows = np.repeat([0, 1, 2], 3)
+    keep = rows != 1
+    gap_xy, gap_h = gap_points(xy, CAN_S, TOP_H, None, 0.0, 0.0005)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        drop, bins = joint_drops(xy[keep], rows[keep], gap_xy, gap_h)
+    assert drop.shape == (2,) and np.isnan(drop).all() and (bins == 0).all()
+    drop, _ = joint_drops(xy, rows, gap_xy, gap_h)  # (the full lattice: both joints read)
+    assert np.isfinite(drop).all()
