@@ -282,20 +282,37 @@ class AreaCircle(Stage):
         discs = touching_discs(mask, filled, self._radius_px(z, f), tol, DiscRule())
         return None if discs is None else discs + np.array([a0, b0, 0.0])
 
-    def _is_product_circle(self, capture: Capture, regions: Regions, f: float, i: int) -> bool:
-        """Whether region ``i`` (a position) is outlined by a circle of product-top radius at its
-        depth (:func:`find_circle`, across dropouts with ``circle_dropouts``) that holds at least
-        ``span_top_min_circle_share`` of its pixels (not the end of a strip)."""
+    def _top_circle(self, capture: Capture, regions: Regions, f: float, cache: dict[int, _TopCircle],
+                    i: int) -> _TopCircle:
+        """The circle outlining region ``i`` (a position) at product-top radius for its depth
+        (:func:`find_circle`, then across dropouts with ``circle_dropouts``; ``in_part`` when only
+        that found it), or none; kept in ``cache`` (one per capture: the support rule and the
+        classification ask for the same regions)."""
+        hit = cache.get(i)
+        if hit is not None:
+            return hit
         p = self.params
         z = float(regions.centroid[i, 2])
-        if not np.isfinite(z) or z <= 0:
-            return False
-        rid, rng, tol_px = int(regions.ids[i]), self._radius_px(z, f), self._edge_tol_px(regions, i, f)
-        circ = find_circle(regions, rid, rng, tol_px, p.circle_min_edge_support, p.circle_min_coverage)
-        if circ is None and p.circle_dropouts:
-            circ = find_circle_with_dropouts(regions, rid, capture.valid, rng, tol_px, p.circle_min_edge_support,
-                                             p.circle_min_coverage)
-        return circ is not None and circle_share(regions, rid, circ, tol_px) >= p.span_top_min_circle_share
+        out = _TopCircle(None, False)
+        if np.isfinite(z) and z > 0:
+            rid, rng, tol_px = int(regions.ids[i]), self._radius_px(z, f), self._edge_tol_px(regions, i, f)
+            circ = find_circle(regions, rid, rng, tol_px, p.circle_min_edge_support, p.circle_min_coverage)
+            if circ is not None:
+                out = _TopCircle(circ, False)
+            elif p.circle_dropouts:
+                circ = find_circle_with_dropouts(regions, rid, capture.valid, rng, tol_px, p.circle_min_edge_support,
+                                                 p.circle_min_coverage)
+                out = _TopCircle(circ, circ is not None)
+        cache[i] = out
+        return out
+
+    def _is_product_circle(self, capture: Capture, regions: Regions, f: float, cache: dict[int, _TopCircle],
+                           i: int) -> bool:
+        """Whether region ``i`` (a position) is outlined by a product-top circle (:meth:`_top_circle`)
+        that holds at least ``span_top_min_circle_share`` of its pixels (not the end of a strip)."""
+        circ = self._top_circle(capture, regions, f, cache, i).circle
+        return circ is not None and circle_share(regions, int(regions.ids[i]), circ, self._edge_tol_px(
+            regions, i, f)) >= self.params.span_top_min_circle_share
 
     def _radius_px(self, z: float, f: float) -> tuple[float, float]:
         """The product-top radius range in pixels at depth ``z`` (focal length ``f`` pixels)."""
@@ -418,8 +435,9 @@ class AreaCircle(Stage):
         circles = np.full((n, 3), np.nan)
         higher, lower = border_height_fractions(capture, regions, p.support_ring_m, p.support_step_m,
                                                 p.support_min_ring_px, p.support_noise_k)
+        circle_cache: dict[int, _TopCircle] = {}
         support = support_mask(regions, higher, lower, p, capture.points, capture.outside_ground,
-                               functools.partial(self._is_product_circle, capture, regions, f))
+                               functools.partial(self._is_product_circle, capture, regions, f, circle_cache))
         # the intensity search needs only the support: it starts before anything else is decided
         window = load_window(regions, support) if p.intensity_circles and n else None
         search = self._start_intensity_search(capture, regions, support, f, window) \
@@ -462,15 +480,10 @@ class AreaCircle(Stage):
                 z = float(regions.centroid[i, 2])
                 if not np.isfinite(z) or z <= 0:
                     continue
-                rng = self._radius_px(z, f)
                 tol_px = self._edge_tol_px(regions, i, f)
-                circ = find_circle(regions, int(regions.ids[i]), rng, tol_px,
-                                   p.circle_min_edge_support, p.circle_min_coverage) if stands_out[i] else None
-                if circ is None and p.circle_dropouts and stands_out[i]:
-                    circ = find_circle_with_dropouts(regions, int(regions.ids[i]), capture.valid, rng,
-                                                     tol_px, p.circle_min_edge_support,
-                                                     p.circle_min_coverage)
-                    seen_in_part[i] = circ is not None
+                circ = None
+                if stands_out[i]:
+                    circ, seen_in_part[i] = self._top_circle(capture, regions, f, circle_cache, i)
                 side_px = (p.rect_min_side_m * f / z, p.rect_max_side_m * f / z)
                 oblong = (circ is not None and p.circle_min_region_share > 0 and p.rect_min_fill < 1.0
                           and circle_share(regions, int(regions.ids[i]), circ, tol_px) < p.circle_min_region_share
@@ -576,6 +589,14 @@ class AreaCircle(Stage):
                    "area_m2": refined.area_m2,
                    "border_higher_frac": higher[idx] if idx.size else np.zeros(0)}
         return Classification(regions=refined, labels=out_labels, details=details)
+
+
+class _TopCircle(NamedTuple):
+    """A region's product-top circle (u, v, r_px; None: none) and whether only the search across
+    dropouts found it (:meth:`AreaCircle._top_circle`)."""
+
+    circle: tuple[float, float, float] | None
+    in_part: bool
 
 
 class _EarlySearch(NamedTuple):

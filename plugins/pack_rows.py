@@ -46,6 +46,25 @@ def plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, np.cross(n, e1)
 
 
+def plane_xy(centres: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """(K, 2) coordinates of ``centres`` in the plane with unit ``normal`` (:func:`plane_axes`),
+    about their mean."""
+    e1, e2 = plane_axes(normal)
+    c = centres - centres.mean(axis=0)
+    return np.stack([c @ e1, c @ e2], axis=1)
+
+
+def lattice_components(vec: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each edge vector's part along its lattice axis and across it (:func:`lattice_angle`):
+    ``second`` (E,) bool, the edge lies along the second axis; ``length`` (E,) its extent along
+    its axis (positive); ``shift`` (E,) its extent across, signed as if the edge pointed along
+    its axis's positive direction."""
+    theta = lattice_angle(vec)
+    a, b = vec @ np.array([np.cos(theta), np.sin(theta)]), vec @ np.array([-np.sin(theta), np.cos(theta)])
+    second = np.abs(b) > np.abs(a)
+    return second, np.where(second, np.abs(b), np.abs(a)), np.where(second, a * np.sign(b), b * np.sign(a))
+
+
 def lattice_angle(vectors_2d: np.ndarray) -> float:
     """Direction (radians) of a square-ish lattice's first axis from its edge vectors (mod 90 deg)."""
     return lattice_direction(vectors_2d)[0]
@@ -181,13 +200,8 @@ def best_bridge_cut(xy: np.ndarray, pairs: np.ndarray, min_gap_m: float, z: floa
     bridges = {frozenset(e) for e in nx.bridges(graph)}
     if not bridges:
         return None
-    vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
-    theta = lattice_angle(vec)
-    u = np.array([np.cos(theta), np.sin(theta)])
-    a, b = vec @ u, vec @ np.array([-u[1], u[0]])
-    second = np.abs(b) > np.abs(a)  # edges of the second lattice axis
-    length = np.where(second, np.abs(b), np.abs(a))
-    shift = np.where(second, np.abs(a), np.abs(b))
+    second, length, shift = lattice_components(xy[pairs[:, 1]] - xy[pairs[:, 0]])
+    shift = np.abs(shift)
     is_bridge = np.array([frozenset(e) in bridges for e in pairs.tolist()])
     best: tuple[float, np.ndarray] | None = None
     for k in np.flatnonzero(is_bridge):
@@ -228,9 +242,7 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
     -------
     (K,) int64 part labels 0..P-1 (all 0 when nothing is cut).
     """
-    e1, e2 = plane_axes(normal)
-    c = centres - centres.mean(axis=0)
-    xy = np.stack([c @ e1, c @ e2], axis=1)
+    xy = plane_xy(centres, normal)
     labels = np.zeros(len(centres), dtype=np.int64)
     todo = [np.arange(len(centres))]
     next_label = 1
@@ -254,20 +266,14 @@ def row_gap_split(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray, mi
 
 def edge_noise(centres: np.ndarray, normal: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """(2 E,) deviations of one pack's edges from its lattice, metres: each edge's length along
-    its lattice axis and its sideways shift, less the median of its axis's edges. Pooled over a
-    the packs of a surface-graph component, their spread is the centres' noise that one small pack's few edges
-    understate (three edges of a 2 x 2 pack can agree by chance to a millimetre under 5 mm noise)."""
+    its lattice axis and its sideways shift (:func:`lattice_components`), less the median of its
+    axis's edges. Pooled over the packs of a surface-graph component, their spread is the centres'
+    noise that one small pack's few edges understate (three edges of a 2 x 2 pack can agree by
+    chance to a millimetre under 5 mm noise)."""
     if len(pairs) < 3:
         return np.zeros(0)
-    e1, e2 = plane_axes(normal)
-    c = centres - centres.mean(axis=0)
-    xy = np.stack([c @ e1, c @ e2], axis=1)
-    vec = xy[pairs[:, 1]] - xy[pairs[:, 0]]
-    theta = lattice_angle(vec)
-    a, b = vec @ np.array([np.cos(theta), np.sin(theta)]), vec @ np.array([-np.sin(theta), np.cos(theta)])
-    second = np.abs(b) > np.abs(a)
-    length = np.where(second, np.abs(b), np.abs(a))
-    shift = np.where(second, a * np.sign(b), b * np.sign(a))
+    xy = plane_xy(centres, normal)
+    second, length, shift = lattice_components(xy[pairs[:, 1]] - xy[pairs[:, 0]])
     out = []
     for axis in (False, True):
         on = second == axis

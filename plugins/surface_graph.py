@@ -75,7 +75,7 @@ from pydantic import Field
 from framework.geometry import scene_up
 from framework.hookspecs import hookimpl
 from framework.registry import StageRegistry
-from framework.robust import MAD_TO_SIGMA
+from framework.robust import MAD_TO_SIGMA, sigma_about_zero
 from framework.stages import GROUPER, Stage, StageParams
 from framework.types import Capture, Group, Grouping, Regions
 from plugins.film_valleys import MIN_BINS, film_valley_split, joint_drops, off_products
@@ -314,6 +314,14 @@ class PackSplit:
     edges: np.ndarray
     median_m: float
     tolerance_m: float
+
+
+def local_pairs(split: PackSplit, n_nodes: int, pairs: np.ndarray) -> np.ndarray:
+    """(E, 2) ``split``'s kept edges (``pairs[split.edges]``, of a layer with ``n_nodes`` nodes)
+    as indices into ``split.nodes``."""
+    local = np.full(n_nodes, -1, dtype=np.int64)
+    local[split.nodes] = np.arange(len(split.nodes))
+    return local[pairs[split.edges]]
 
 
 def split_by_parts(split: PackSplit, parts: np.ndarray, edge_nodes: np.ndarray) -> list[PackSplit]:
@@ -751,43 +759,38 @@ class SurfaceGraphGrouper(Stage):
         if not p.row_gap_split:
             return splits
         out: list[PackSplit] = []
-        min_sigma = self._pooled_edge_noise(splits, centres, pairs, plane_n)
-        for split in splits:
+        local_edges = [local_pairs(split, len(centres), pairs) for split in splits]
+        min_sigma = self._pooled_edge_noise(splits, local_edges, centres, plane_n)
+        for split, edges in zip(splits, local_edges, strict=True):
             if split.edges.size < 3:
                 out.append(split)
                 continue
-            local = np.full(len(centres), -1, dtype=np.int64)
-            local[split.nodes] = np.arange(len(split.nodes))
             min_gap = p.row_gap_min_m
             if p.row_gap_min_px > 0 and focal_px:
                 min_gap = max(min_gap, p.row_gap_min_px * float(np.median(centres[split.nodes, 2])) / focal_px)
-            parts = row_gap_split(centres[split.nodes], plane_n, local[pairs[split.edges]], min_gap,
+            parts = row_gap_split(centres[split.nodes], plane_n, edges, min_gap,
                                   p.row_gap_z, min_shift_m=p.row_shift_min_m, bridges=p.bridge_split,
                                   bridge_min_part=max(2, p.min_pack_products), min_sigma_m=min_sigma)
-            out.extend(split_by_parts(split, parts, local[pairs[split.edges]]))
+            out.extend(split_by_parts(split, parts, edges))
         return out
 
-    def _pooled_edge_noise(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
+    def _pooled_edge_noise(self, splits: list[PackSplit], local_edges: list[np.ndarray], centres: np.ndarray,
                            plane_n: np.ndarray) -> float:
         """The floor of a pack's edge noise for its row-gap test (``row_gap_pooled_noise``): the
         robust spread of the edge deviations from their pack's lattice (:func:`edge_noise`),
-        pooled over ``splits`` (the packs the median cut made of one component), once there are
-        ``_POOL_MIN_EDGES`` edges; else the fixed floor. Pooled over the whole layer instead
-        (measured on every set): 2 items fewer and 4 more false positives on 12-bit, one more
-        false positive on ideal, one item more on mixed."""
+        pooled over ``splits`` (the packs the median cut made of one component; ``local_edges``
+        their edges by :func:`local_pairs`), once there are ``_POOL_MIN_EDGES`` edges; else the
+        fixed floor. Pooled over the whole layer instead (measured on every set): 2 items fewer
+        and 4 more false positives on 12-bit, one more false positive on ideal, one item more on
+        mixed."""
         if not self.params.row_gap_pooled_noise:
             return MIN_EDGE_SIGMA_M
-        devs = []
-        for split in splits:
-            if split.edges.size < 3:
-                continue
-            local = np.full(len(centres), -1, dtype=np.int64)
-            local[split.nodes] = np.arange(len(split.nodes))
-            devs.append(edge_noise(centres[split.nodes], plane_n, local[pairs[split.edges]]))
+        devs = [edge_noise(centres[split.nodes], plane_n, edges)
+                for split, edges in zip(splits, local_edges, strict=True) if split.edges.size >= 3]
         dev = np.concatenate(devs) if devs else np.zeros(0)
         if dev.size < 2 * _POOL_MIN_EDGES:
             return MIN_EDGE_SIGMA_M
-        return max(MAD_TO_SIGMA * float(np.median(np.abs(dev))), MIN_EDGE_SIGMA_M)
+        return max(sigma_about_zero(dev), MIN_EDGE_SIGMA_M)
 
     def split_film_valleys(self, splits: list[PackSplit], centres: np.ndarray, pairs: np.ndarray,
                            plane_n: np.ndarray, capture: Capture, regions: Regions, ids: np.ndarray,
@@ -813,13 +816,12 @@ class SurfaceGraphGrouper(Stage):
             e1, e2 = plane_axes(plane_n)
             origin = c.mean(axis=0)
             basis = np.stack([e1, e2], axis=1)
-            local = np.full(len(centres), -1, dtype=np.int64)
-            local[split.nodes] = np.arange(len(split.nodes))
+            edges = local_pairs(split, len(centres), pairs)
             min_drop = max(p.film_valley_min_drop_m, p.film_valley_noise_k * tops_depth_noise(regions, pos, plane_n))
-            parts = film_valley_split((c - origin) @ basis, local[pairs[split.edges]], (pts - origin) @ basis,
+            parts = film_valley_split((c - origin) @ basis, edges, (pts - origin) @ basis,
                                       height, min_drop, p.lattice_min_side,
                                       p.film_valley_min_part)
-            pieces = split_by_parts(split, parts, local[pairs[split.edges]])
+            pieces = split_by_parts(split, parts, edges)
             if cuts is not None and len(pieces) > 1:
                 cuts.append((split, pieces))
             out.extend(pieces)
